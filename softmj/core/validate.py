@@ -1,0 +1,35 @@
+"""Small input checks shared by the core: finite arrays and positive scalars, with named errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from softmj.errors import SoftMJError
+
+
+def finite_array(
+    value: object, name: str, error: type[SoftMJError], dtype: type = float
+) -> np.ndarray:
+    """Return `value` as a new read-only array, refusing NaN or inf with a message naming `name`."""
+    array = np.array(value, dtype=dtype)
+    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[:5].tolist()
+        raise error(f"{name} must be finite, got NaN or inf at index {bad}")
+    array.setflags(write=False)
+    return array
+
+
+def positive(value: float, name: str, error: type[SoftMJError], allow_zero: bool = False) -> float:
+    """Return `value` as float if it is finite and > 0 (or >= 0), else raise `error` naming it."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise error(f"{name} must be finite, got {value!r}")
+    if number < 0 or (number == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise error(f"{name} must be {bound}, got {value!r}")
+    return number

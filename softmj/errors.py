@@ -1,0 +1,33 @@
+"""The exception tree of softmj: one root, one subclass per layer that can refuse input."""
+
+
+class SoftMJError(Exception):
+    """Root of every error softmj raises on purpose."""
+
+
+class MeshError(SoftMJError, ValueError):
+    """A mesh is malformed: bad shapes, indices, NaN, degenerate or inverted elements."""
+
+
+class MaterialError(SoftMJError, ValueError):
+    """A material or rheology parameter is out of range."""
+
+
+class ConstraintError(SoftMJError, ValueError):
+    """A constraint names an unknown node or component, or conflicts with another."""
+
+
+class SolverError(SoftMJError, RuntimeError):
+    """The integrator cannot proceed: bad dt, singular system, unknown integrator name."""
+
+
+class DivergenceError(SolverError):
+    """The state stopped being finite or blew up; names the body, step and quantity."""
+
+
+class CouplingError(SoftMJError, ValueError):
+    """The MuJoCo coupling was given an unknown name or an inconsistent setup."""
+
+
+class SceneError(SoftMJError, ValueError):
+    """A scene file is invalid; names the file and the key."""
