@@ -1,8 +1,9 @@
 """Mesh files through meshio: read triangles or tetrahedra with region tags, write them back.
 
-Any format meshio reads or writes works (gmsh .msh, .vtk, .vtu, .xdmf, ...). 2D meshes are
-stored with z = 0 and read back as 2D when every z is equal. Region tags travel as cell data:
-"region" in VTK-type files, "gmsh:physical" (and "gmsh:geometrical") in gmsh files.
+Any format meshio reads or writes works (gmsh .msh, .vtk, .vtu, ...; some, like .xdmf, need
+extra packages such as h5py). 2D meshes are stored with z = 0 and read back as 2D when every z
+is equal. Region tags travel as cell data: "region" in VTK-type files, "gmsh:physical" (and
+"gmsh:geometrical") in gmsh 2.2 files.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def _read_any(path: Path) -> meshio.Mesh:
         try:
             return reader_map[name](str(path))
         except Exception as exc:  # third-party parsers raise anything on a bad file
-            failures.append(f"{name}: {type(exc).__name__}: {exc}")
+            failures.append(f"{name}: {type(exc).__name__}" + (f": {exc}" if str(exc) else ""))
     raise MeshError(f"cannot read mesh file {str(path)!r} ({'; '.join(failures)})")
 
 
@@ -93,7 +94,9 @@ def _signed_measures(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return np.linalg.det(corners[:, 1:] - corners[:, :1])
 
 
-def read_mesh(path: str | os.PathLike, region_tag: str | None = None, *, reorient: bool = False) -> Mesh:
+def read_mesh(
+    path: str | os.PathLike, region_tag: str | None = None, *, reorient: bool = False
+) -> Mesh:
     """Read a triangle (2D) or tetrahedron (3D) mesh with its region tags.
 
     A file with tetrahedra gives a 3D mesh (its triangles, lines and points, e.g. gmsh boundary
@@ -161,6 +164,7 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike, *, file_format: str | None =
     2D points are written with z = 0. Regions go to cell data "region"; gmsh files (".msh",
     written as ASCII gmsh 2.2 unless `file_format` says otherwise) store them as
     "gmsh:physical" and "gmsh:geometrical" instead, the only cell data gmsh keeps as integers.
+    meshio's gmsh 4.1 writer ("gmsh") loses them, so it is refused for a mesh with regions.
 
     Args:
         mesh: the mesh to write.
@@ -168,7 +172,8 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike, *, file_format: str | None =
         file_format: a meshio format name ("gmsh22", "vtk", "vtu", ...), default from suffix.
 
     Raises:
-        MeshError: naming the file, when meshio cannot write that format or path.
+        MeshError: naming the file, when meshio cannot write that format or path, or the
+            format would drop non-zero regions.
     """
     path = Path(path)
     if file_format is None:
@@ -181,6 +186,11 @@ def write_mesh(mesh: Mesh, path: str | os.PathLike, *, file_format: str | None =
         points = np.column_stack([points, np.zeros(mesh.n_nodes)])
     regions = np.array(mesh.regions)
     options: dict[str, object] = {}
+    if file_format == "gmsh" and np.any(regions != 0):
+        raise MeshError(
+            f"cannot write regions to {str(path)!r} as {file_format}: meshio's gmsh 4.1 writer "
+            "drops physical tags; use file_format='gmsh22' (the default for .msh)"
+        )
     if file_format.startswith("gmsh"):
         cell_data = {"gmsh:physical": [regions], "gmsh:geometrical": [regions]}
         options["binary"] = False

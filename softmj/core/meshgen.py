@@ -13,9 +13,8 @@ from typing import Literal
 import numpy as np
 
 from softmj.core.mesh import Mesh
-from softmj.errors import MeshError
-
 from softmj.core.validate import positive
+from softmj.errors import MeshError
 
 Diagonal = Literal["lecture", "other", "alternating", "crossed"]
 
@@ -111,8 +110,7 @@ def rectangle(
         return Mesh(points=np.concatenate([points, centres]), cells=cells)
     else:
         raise MeshError(
-            "diagonal must be 'lecture', 'other', 'alternating' or 'crossed', "
-            f"got {diagonal!r}"
+            f"diagonal must be 'lecture', 'other', 'alternating' or 'crossed', got {diagonal!r}"
         )
     cells = np.where(use_other[:, None, None], other, lecture).reshape(-1, 3)
     return Mesh(points=points, cells=cells)
@@ -149,9 +147,10 @@ def box(
     grid = np.meshgrid(*axes, indexing="ij")
     # x fastest: index = (k * ny + j) * nx + i.
     points = np.stack([g.transpose(2, 1, 0).ravel() for g in grid], axis=1)
-    i, j, k = (a.ravel() for a in np.meshgrid(
-        np.arange(nx - 1), np.arange(ny - 1), np.arange(nz - 1), indexing="ij"
-    ))
+    i, j, k = (
+        a.ravel()
+        for a in np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), np.arange(nz - 1), indexing="ij")
+    )
     base = (k * ny + j) * nx + i
     step = np.array([1, nx, nx * ny])
     cells = []
