@@ -160,15 +160,25 @@ class Body:
         setattr_(self, "pattern", pattern)
         setattr_(self, "J_lam", J_lam)
         setattr_(self, "J_mu", J_mu)
-        setattr_(
-            self,
-            "mass_data",
-            pattern.assemble(fem.element_mass_matrices(volumes, density, mesh.dim)),
-        )
-        setattr_(self, "node_masses", fem.lumped_node_masses(mesh, volumes, density))
+        node_masses = fem.lumped_node_masses(mesh, volumes, density)
+        if self.mass == "lumped":
+            mass_data = np.zeros(pattern.nnz)
+            mass_data[pattern.diagonal_slots()] = np.repeat(node_masses, mesh.dim)
+        else:
+            mass_data = pattern.assemble(fem.element_mass_matrices(volumes, density, mesh.dim))
+        setattr_(self, "mass_data", mass_data)
+        setattr_(self, "node_masses", node_masses)
         self._compile_rheology(materials)
-        for name in ("volumes", "B", "mass_data", "node_masses", "spring_data", "dashpot_data",
-                     "mode_taus", "mode_data"):
+        for name in (
+            "volumes",
+            "B",
+            "mass_data",
+            "node_masses",
+            "spring_data",
+            "dashpot_data",
+            "mode_taus",
+            "mode_data",
+        ):
             getattr(self, name).setflags(write=False)
 
     def _compile_rheology(self, materials: dict[int, Material]) -> None:
@@ -199,9 +209,7 @@ class Body:
                     terms.append(Term(region, index, label, "u", lam_form.spring, mu_form.spring))
                 if lam_form.dashpot or mu_form.dashpot:
                     dashpot += lam_form.dashpot * J_lam + mu_form.dashpot * J_mu
-                    terms.append(
-                        Term(region, index, label, "w", lam_form.dashpot, mu_form.dashpot)
-                    )
+                    terms.append(Term(region, index, label, "w", lam_form.dashpot, mu_form.dashpot))
                 for channel, form in (("lam", lam_form), ("mu", mu_form)):
                     for mode in form.modes:
                         m = mode_index(mode.tau)
@@ -241,10 +249,8 @@ class Body:
         """The global matrix data of one stress term, lam J_lam^r + mu J_mu^r."""
         return term.lam * self.J_lam[term.region] + term.mu * self.J_mu[term.region]
 
-    def mass_matrix(self) -> sp.csr_matrix | sp.dia_matrix:
+    def mass_matrix(self) -> sp.csr_matrix:
         """The mass matrix [kg] the body was built with (consistent or lumped)."""
-        if self.mass == "lumped":
-            return sp.diags(np.repeat(self.node_masses, self.dim)).tocsr()
         return self.matrix(self.mass_data)
 
     def gravity_load(self, gravity: np.ndarray) -> np.ndarray:

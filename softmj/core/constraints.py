@@ -15,6 +15,7 @@ e = 0 at the start of a step pins the DOFs exactly on their path.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -51,24 +52,23 @@ class PiecewiseLinear:
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "values", values)
 
-    def _segment(self, t: float) -> tuple[int, float]:
-        index = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0,
-                            max(len(self.times) - 2, 0)))
-        return index, t
+    def _segment(self, t: float) -> int:
+        """Index i of the segment times[i] <= t < times[i + 1] (t inside the table)."""
+        return min(bisect_right(self.times.tolist(), t) - 1, len(self.times) - 2)
 
     def position(self, t: float) -> np.ndarray:
         if len(self.times) == 1 or t <= self.times[0]:
             return self.values[0]
         if t >= self.times[-1]:
             return self.values[-1]
-        i, _ = self._segment(t)
+        i = self._segment(t)
         s = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
         return (1.0 - s) * self.values[i] + s * self.values[i + 1]
 
     def velocity(self, t: float) -> np.ndarray:
         if len(self.times) == 1 or t < self.times[0] or t >= self.times[-1]:
             return np.zeros_like(self.values[0])
-        i, _ = self._segment(t)
+        i = self._segment(t)
         return (self.values[i + 1] - self.values[i]) / (self.times[i + 1] - self.times[i])
 
     def acceleration(self, t: float) -> np.ndarray:
@@ -199,9 +199,11 @@ class ActiveSet:
     key: tuple[str, ...]
 
     def targets(self, t: float, dim: int) -> np.ndarray:
-        if not self.constraints:
-            return np.zeros(0)
-        return np.concatenate([c.target(t, dim) for c in self.constraints])
+        out = np.zeros(self.dofs.size)
+        for constraint, s in zip(self.constraints, self.slices, strict=True):
+            if constraint.path is not None:
+                out[s] = constraint.target(t, dim)
+        return out
 
     def target_velocities(self, t: float, dim: int) -> np.ndarray:
         if not self.constraints:
@@ -227,6 +229,7 @@ class ConstraintSet:
     constraints: dict[str, Constraint] = field(default_factory=dict)
     _serial: dict[str, int] = field(default_factory=dict, repr=False)
     _next_serial: int = field(default=0, repr=False)
+    _cache: dict[tuple[bool, ...], ActiveSet] = field(default_factory=dict, repr=False)
 
     def add(self, name: str, constraint: Constraint) -> None:
         if not isinstance(constraint, Constraint):
@@ -247,6 +250,7 @@ class ConstraintSet:
                 f"0..{self.dim - 1}, got {constraint.components}"
             )
         self.constraints[name] = constraint
+        self._cache.clear()
         self._serial[name] = self._next_serial
         self._next_serial += 1
         try:
@@ -260,6 +264,7 @@ class ConstraintSet:
             raise ConstraintError(
                 f"no constraint named {name!r}; there are {sorted(self.constraints)}"
             )
+        self._cache.clear()
         return self.constraints.pop(name)
 
     def _check_conflicts(self, items: Iterable[tuple[str, Constraint]]) -> None:
@@ -279,7 +284,10 @@ class ConstraintSet:
 
     def active(self, t: float, tol: float = 0.0) -> ActiveSet:
         """The set active at time t (start <= t < end, within `tol` [s])."""
-        items = [(n, c) for n, c in self.constraints.items() if c.active(t, tol)]
+        flags = tuple(c.active(t, tol) for c in self.constraints.values())
+        if flags in self._cache:
+            return self._cache[flags]
+        items = [(n, c) for (n, c), on in zip(self.constraints.items(), flags, strict=True) if on]
         names = tuple(n for n, _ in items)
         constraints = tuple(c for _, c in items)
         dof_blocks = [c.dofs(self.dim) for c in constraints]
@@ -287,4 +295,5 @@ class ConstraintSet:
         slices = tuple(slice(int(a), int(b)) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         dofs = np.concatenate(dof_blocks) if dof_blocks else np.zeros(0, np.int64)
         key = tuple(f"{n}#{self._serial[n]}" for n in names)
-        return ActiveSet(names, constraints, dofs, slices, key)
+        self._cache[flags] = ActiveSet(names, constraints, dofs, slices, key)
+        return self._cache[flags]

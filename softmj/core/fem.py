@@ -90,6 +90,11 @@ class SparsePattern:
         """Sum element matrices, shape (n_cells, nd, nd), into a CSR data vector (nnz,)."""
         return np.bincount(self.entry_slot, element_matrices.ravel(), minlength=self.nnz)
 
+    def diagonal_slots(self) -> np.ndarray:
+        """Index in the CSR data of each diagonal entry, shape (n_dofs,)."""
+        rows = np.repeat(np.arange(self.n_dofs), np.diff(self.indptr))
+        return np.flatnonzero(rows == self.indices)
+
     def matrix(self, data: np.ndarray) -> sp.csr_matrix:
         """A CSR matrix on this pattern with the given data vector (nnz,)."""
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dofs,) * 2)
@@ -108,9 +113,7 @@ def element_lame_matrices(
 def element_mass_matrices(volumes: np.ndarray, density: np.ndarray, dim: int) -> np.ndarray:
     """Consistent P1 mass rho V/((n+1)(n+2)) (1 + delta_ij) per component, (n_cells, nd, nd)."""
     n_corners = dim + 1
-    scalar = (np.ones((n_corners, n_corners)) + np.eye(n_corners)) / (
-        n_corners * (n_corners + 1)
-    )
+    scalar = (np.ones((n_corners, n_corners)) + np.eye(n_corners)) / (n_corners * (n_corners + 1))
     block = np.kron(scalar, np.eye(dim))
     return (density * volumes)[:, None, None] * block
 

@@ -42,10 +42,12 @@ class Mesh:
         if points.ndim != 2 or points.shape[1] not in (2, 3):
             raise MeshError(f"mesh points must have shape (n, 2) or (n, 3), got {points.shape}")
         dim = points.shape[1]
-        try:
-            cells = np.array(self.cells, dtype=np.int64)
-        except (TypeError, ValueError):
-            raise MeshError("mesh cells must be integer node indices") from None
+        raw = np.asarray(self.cells)
+        if raw.dtype.kind not in "iu" and not (
+            raw.dtype.kind == "f" and np.all(np.isfinite(raw)) and np.all(raw == np.round(raw))
+        ):
+            raise MeshError(f"mesh cells must be integer node indices, got dtype {raw.dtype}")
+        cells = raw.astype(np.int64)
         if cells.ndim != 2 or cells.shape[1] != dim + 1 or len(cells) == 0:
             raise MeshError(
                 f"mesh cells must have shape (n_cells, {dim + 1}) for {dim}D points, "
@@ -127,9 +129,7 @@ class Mesh:
         """Indices of nodes whose coordinates satisfy `predicate(points) -> bool (n_nodes,)`."""
         mask = np.asarray(predicate(self.points), dtype=bool)
         if mask.shape != (self.n_nodes,):
-            raise MeshError(
-                f"node predicate must return shape ({self.n_nodes},), got {mask.shape}"
-            )
+            raise MeshError(f"node predicate must return shape ({self.n_nodes},), got {mask.shape}")
         return np.flatnonzero(mask)
 
     def boundary_facets(self) -> np.ndarray:

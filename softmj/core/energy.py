@@ -1,0 +1,107 @@
+"""The energy account of a run: kinetic, stored per branch term, dissipated, work, and balance.
+
+Per step an integrator reports the work of gravity, external loads and constraint forces, the
+energy each dashpot and each Maxwell mode dissipated, and the numerical dissipation of the time
+discretization (exact closed forms for the implicit integrator). Kinetic and stored energies are
+read off the state. The account closes when
+
+    work_total = (kinetic + stored) - (kinetic + stored)_initial + dissipated + numerical,
+
+and `balance_error` reports the mismatch relative to the work done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from softmj.core.body import Body
+from softmj.core.problem import Problem, State
+
+
+@dataclass
+class StepEnergy:
+    """Energy increments of one step [J], keyed by source."""
+
+    work: dict[str, float] = field(default_factory=dict)
+    dissipated: dict[str, float] = field(default_factory=dict)
+    numerical: dict[str, float] = field(default_factory=dict)
+
+
+def kinetic_energy(problem: Problem, state: State) -> float:
+    """0.5 v^T M v [J] (zero for a quasi-static body)."""
+    if not problem.inertia:
+        return 0.0
+    body = problem.body
+    return float(0.5 * state.v @ (body.matrix(body.mass_data) @ state.v))
+
+
+def stored_energies(body: Body, state: State) -> dict[str, float]:
+    """Elastic energy in each spring term and Maxwell mode term [J]."""
+    stored = {}
+    for index, term in enumerate(body.terms):
+        if term.source == "w":
+            continue
+        x = state.u if term.source == "u" else state.zeta[int(term.source)]
+        stored[f"{index}:{term.label}"] = float(0.5 * x @ (body.matrix(body.term_data(term)) @ x))
+    return stored
+
+
+@dataclass
+class EnergyAccount:
+    """Running totals of a run's energy terms [J]."""
+
+    initial: float
+    kinetic: float = 0.0
+    stored: dict[str, float] = field(default_factory=dict)
+    work: dict[str, float] = field(default_factory=dict)
+    dissipated: dict[str, float] = field(default_factory=dict)
+    numerical: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def start(cls, problem: Problem, state: State) -> EnergyAccount:
+        stored = stored_energies(problem.body, state)
+        kinetic = kinetic_energy(problem, state)
+        return cls(initial=kinetic + sum(stored.values()), kinetic=kinetic, stored=stored)
+
+    def add(self, problem: Problem, state: State, step: StepEnergy) -> None:
+        for totals, increments in (
+            (self.work, step.work),
+            (self.dissipated, step.dissipated),
+            (self.numerical, step.numerical),
+        ):
+            for key, value in increments.items():
+                totals[key] = totals.get(key, 0.0) + value
+        self.kinetic = kinetic_energy(problem, state)
+        self.stored = stored_energies(problem.body, state)
+
+    def totals(self) -> dict[str, float]:
+        """Scalar summary: kinetic, stored, dissipated, numerical, work, balance [J]."""
+        work = sum(self.work.values())
+        held = self.kinetic + sum(self.stored.values())
+        spent = sum(self.dissipated.values()) + sum(self.numerical.values())
+        return {
+            "kinetic": self.kinetic,
+            "stored": sum(self.stored.values()),
+            "dissipated": sum(self.dissipated.values()),
+            "numerical": sum(self.numerical.values()),
+            "work": work,
+            "work_gravity": self.work.get("gravity", 0.0),
+            "work_external": self.work.get("external", 0.0),
+            "work_constraints": self.work.get("constraints", 0.0),
+            "work_contacts": self.work.get("contacts", 0.0),
+            "balance": work - (held - self.initial) - spent,
+        }
+
+    def balance_error(self) -> float:
+        """|balance| relative to the largest magnitude of work or energy moved [-]."""
+        totals = self.totals()
+        scale = max(
+            abs(totals["work"]),
+            sum(abs(v) for v in self.work.values()),
+            abs(totals["dissipated"]),
+            self.initial,
+            np.finfo(float).tiny,
+        )
+        return abs(totals["balance"]) / scale

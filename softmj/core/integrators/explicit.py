@@ -1,0 +1,76 @@
+"""Explicit integrators of the first-order system: symplectic Euler and classical RK4.
+
+They exist to show what accuracy costs: both are conditionally stable (the step must resolve
+the stiffest spring, the shortest relaxation time and 1/alpha), and their error falls with dt
+at order 1 and 4. Neither refactorizes anything but the mass matrix.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softmj.core.constraints import ActiveSet
+from softmj.core.integrators.firstorder import FirstOrderSystem
+from softmj.core.problem import Problem, State
+
+
+class _Explicit:
+    name = "explicit"
+
+    def __init__(self) -> None:
+        self._system: FirstOrderSystem | None = None
+        self._key: tuple | None = None
+
+    def system(self, problem: Problem, active: ActiveSet) -> FirstOrderSystem:
+        key = (active.key, id(problem.body))
+        if self._system is None or self._key != key:
+            self._system = FirstOrderSystem(problem, active, self.name)
+            self._key = key
+        return self._system
+
+    def _finish(self, system: FirstOrderSystem, old: State, t1: float, y1: np.ndarray) -> State:
+        u, v, zeta = system.unpack(y1)
+        f, target = system.forcing(t1)
+        _, multipliers = system.accelerations(u, v, zeta, f, target)
+        return State(
+            t1,
+            old.step + 1,
+            u.copy(),
+            v.copy(),
+            (u - old.u) / (t1 - old.t),
+            zeta.copy(),
+            system.active.split(multipliers),
+        )
+
+
+class SymplecticEuler(_Explicit):
+    """v_{n+1} = v_n + h a(u_n, v_n, zeta_n); u_{n+1} = u_n + h v_{n+1}; zeta likewise. Order 1."""
+
+    name = "symplectic_euler"
+
+    def step(self, problem: Problem, state: State, dt: float, with_energy: bool = False):
+        active = problem.constraints.active(state.t, tol=1e-9 * dt)
+        system = self.system(problem, active)
+        f, target = system.forcing(state.t)
+        a, _ = system.accelerations(state.u, state.v, state.zeta, f, target)
+        v1 = state.v + dt * a
+        u1 = state.u + dt * v1
+        zeta1 = state.zeta + dt * (-state.zeta / system.taus[:, None] + v1[None])
+        return self._finish(system, state, state.t + dt, system.pack(u1, v1, zeta1)), None
+
+
+class RK4(_Explicit):
+    """The classical fourth-order Runge-Kutta method on [u, v, zeta]."""
+
+    name = "rk4"
+
+    def step(self, problem: Problem, state: State, dt: float, with_energy: bool = False):
+        active = problem.constraints.active(state.t, tol=1e-9 * dt)
+        system = self.system(problem, active)
+        y, t = system.pack(state.u, state.v, state.zeta), state.t
+        k1 = system.derivative(t, y)
+        k2 = system.derivative(t + dt / 2, y + dt / 2 * k1)
+        k3 = system.derivative(t + dt / 2, y + dt / 2 * k2)
+        k4 = system.derivative(t + dt, y + dt * k3)
+        y1 = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return self._finish(system, state, t + dt, y1), None

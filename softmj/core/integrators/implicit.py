@@ -1,0 +1,311 @@
+"""The default integrator: an implicit theta-method with exact exponential internal variables.
+
+Over a step of length h the displacement moves linearly, u(s) = u_n + s w, so every branch sees
+a constant strain rate and its state has a closed form: for a Maxwell mode zeta' = -zeta/tau + v,
+
+    zeta_{n+1} = E zeta_n + tau (1 - E) w,         E = exp(-h / tau),
+    zeta_avg   = phi1 zeta_n + tau (1 - phi1) w,   phi1 = (1 - E) / (h / tau)  (mean over step).
+
+This is exact for ramp-and-hold histories whose kinks fall on step boundaries, and stays exact
+and stable for tau far below h (the mode becomes a dashpot) or far above (a spring). Momentum
+and the springs use the theta-rule
+
+    M (v_{n+1} - v_n) = h F_theta,   w = theta v_{n+1} + (1 - theta) v_n,
+    F_theta = -K (u_n + theta h w) - C w - sum_m K_m zeta_theta,m + f_theta + A lambda,
+
+with zeta_theta = (2 theta - 1) zeta_{n+1} + (2 - 2 theta) zeta_avg. theta = 1 (default) is
+backward Euler: L-stable, first order in inertia, numerically dissipative; theta = 1/2 is the
+trapezoidal rule: second order, conserves elastic energy. For a fixed dt and constraint set the
+matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m) is constant: it is factorized once.
+
+Constrained DOFs are eliminated, not added as multiplier rows: the lecture's Baumgarte law
+e'' + 2 alpha e' + alpha^2 e = 0, discretized by backward differences of e = u_p - b, fixes
+u_p at the end of the step (exactly b(t_{n+1}) once e = 0), and the multipliers are recovered
+from the eliminated rows. Quasi-static bodies (inertia off) drop M and balance forces at the
+theta point; the same code serves both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from softmj.core.constraints import ActiveSet
+from softmj.core.energy import StepEnergy
+from softmj.core.linsolve import Factorization
+from softmj.core.problem import Problem, State
+from softmj.errors import SolverError
+
+#: Below this h/tau, phi functions use their Taylor series (cancellation otherwise).
+SERIES_BELOW = 1e-4
+
+
+def phi1(x: np.ndarray) -> np.ndarray:
+    """(1 - exp(-x)) / x, accurate for small x, shape of x."""
+    x = np.asarray(x, float)
+    small = x < SERIES_BELOW
+    safe = np.where(small, 1.0, x)
+    return np.where(small, 1.0 - x / 2.0 + x * x / 6.0, -np.expm1(-safe) / safe)
+
+
+@dataclass(frozen=True)
+class _Factored:
+    """Everything fixed for one (dt, constraint set): the matrix, its partition and factor."""
+
+    key: tuple
+    S: sp.csr_matrix
+    K: sp.csr_matrix | None  # spring stiffness, None when the body has no spring
+    M: sp.csr_matrix | None  # mass, None when quasi-static
+    K_modes: tuple[sp.csr_matrix, ...]
+    free: np.ndarray
+    fixed: np.ndarray
+    S_free_fixed: sp.csr_matrix
+    S_fixed_rows: sp.csr_matrix
+    factor: Factorization
+    decay: np.ndarray  # E_m, shape (n_modes,)
+    gain: np.ndarray  # tau_m (1 - E_m)
+    theta_zeta: np.ndarray  # e_theta,m coefficient of zeta_n in zeta_theta
+    theta_w: np.ndarray  # tau_m d_theta,m coefficient of w in zeta_theta
+    mean_zeta: np.ndarray  # phi1_m
+    mean_w: np.ndarray  # tau_m (1 - phi1_m)
+    response_cache: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
+        """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs)).
+
+        Column d is h theta S_ff^{-1} e_d on the free DOFs and zero on constrained ones (they
+        are held); columns are solved once per factorization and cached, so a contact that
+        persists costs no new solve.
+        """
+        n = self.S.shape[0]
+        missing = [int(d) for d in dofs if int(d) not in self.response_cache]
+        if missing:
+            free_position = np.full(n, -1)
+            free_position[self.free] = np.arange(self.free.size)
+            rhs = np.zeros((self.free.size, len(missing)))
+            for column, dof in enumerate(missing):
+                if free_position[dof] >= 0:
+                    rhs[free_position[dof], column] = hth
+            solved = self.factor.solve(rhs) if self.free.size else rhs
+            for column, dof in enumerate(missing):
+                full = np.zeros(n)
+                full[self.free] = solved[:, column]
+                self.response_cache[dof] = full
+        return np.stack([self.response_cache[int(d)] for d in dofs], axis=1)
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What a contact solver sees inside an implicit step.
+
+    Attributes:
+        t0, dt: the step [s]; theta: the integrator's theta.
+        state: the state at t0.
+        w_free: the step's mean velocity without contact forces [m/s], shape (n_dofs,).
+        response: `response(dofs)` -> (n_dofs, k) change of w per unit contact force [N] on
+            each of those DOFs (forces act at the theta point of the step).
+    """
+
+    t0: float
+    dt: float
+    theta: float
+    state: State
+    w_free: np.ndarray
+    response: Callable[[np.ndarray], np.ndarray]
+
+
+#: A contact solver returns the contact forces on the body [N], shape (n_dofs,).
+ContactSolver = Callable[[StepContext], np.ndarray]
+
+
+class Implicit:
+    """theta-method with exponential internal variables; see the module docstring."""
+
+    def __init__(self, theta: float = 1.0) -> None:
+        if not 0.5 <= float(theta) <= 1.0:
+            raise SolverError(f"theta must be in [0.5, 1], got {theta!r}")
+        self.theta = float(theta)
+        self.name = "implicit" if self.theta == 1.0 else f"implicit(theta={self.theta:g})"
+        self._factored: _Factored | None = None
+        self.factorizations = 0
+
+    def _prepare(self, problem: Problem, dt: float, active: ActiveSet) -> _Factored:
+        key = (dt, active.key, problem.inertia, id(problem.body))
+        if self._factored is not None and self._factored.key == key:
+            return self._factored
+        body, theta = problem.body, self.theta
+        taus = body.mode_taus
+        x = dt / taus if taus.size else np.zeros(0)
+        E = np.exp(-x)
+        p1 = phi1(x)
+        gain = taus * -np.expm1(-x) if taus.size else np.zeros(0)
+        mean_zeta, mean_w = p1, taus * (1.0 - p1)
+        theta_zeta = (2 * theta - 1) * E + (2 - 2 * theta) * mean_zeta
+        theta_w = (2 * theta - 1) * gain + (2 - 2 * theta) * mean_w
+        data = body.dashpot_data + dt * theta * body.spring_data
+        if taus.size:
+            data = data + theta_w @ body.mode_data
+        data = dt * theta * data
+        if problem.inertia:
+            data = data + body.mass_data
+        S = body.matrix(data)
+        K = body.matrix(body.spring_data) if np.any(body.spring_data) else None
+        M = body.matrix(body.mass_data) if problem.inertia else None
+        K_modes = tuple(body.matrix(d) for d in body.mode_data)
+        fixed = np.asarray(active.dofs, dtype=np.int64)
+        free = np.setdiff1d(np.arange(body.n_dofs), fixed)
+        S_free = S[free]
+        factor = Factorization(
+            S_free[:, free], f"body {body.name!r} (dt={dt}, constraints {list(active.names)})"
+        )
+        self.factorizations += 1
+        self._factored = _Factored(
+            key,
+            S,
+            K,
+            M,
+            K_modes,
+            free,
+            fixed,
+            S_free[:, fixed].tocsr(),
+            S[fixed].tocsr(),
+            factor,
+            E,
+            gain,
+            theta_zeta,
+            theta_w,
+            mean_zeta,
+            mean_w,
+        )
+        return self._factored
+
+    def step(
+        self,
+        problem: Problem,
+        state: State,
+        dt: float,
+        with_energy: bool = False,
+        contact: ContactSolver | None = None,
+    ) -> tuple[State, StepEnergy | None]:
+        """Advance `state` by dt [s]; returns the new state and, if asked, its energy terms.
+
+        `contact`, if given, is called once the free velocity is known and returns contact
+        forces on the body (see `StepContext`); they enter the step implicitly.
+        """
+        body, theta, dim = problem.body, self.theta, problem.body.dim
+        t0, t1 = state.t, state.t + dt
+        active = problem.constraints.active(t0, tol=1e-9 * dt)
+        fac = self._prepare(problem, dt, active)
+        hth = dt * theta
+        f0, f1 = problem.applied_force(t0), problem.applied_force(t1)
+        f_theta = theta * f1 + (1 - theta) * f0 + problem.gravity_force()
+        force = f_theta - fac.K @ state.u if fac.K is not None else f_theta.copy()
+        mode_forces = [K_m @ z for K_m, z in zip(fac.K_modes, state.zeta, strict=True)]
+        for coefficient, g in zip(fac.theta_zeta, mode_forces, strict=True):
+            force -= coefficient * g
+        rhs = hth * force
+        if fac.M is not None:
+            rhs += fac.M @ state.v
+
+        # Prescribed DOFs: the discrete Baumgarte law fixes u_p at t1.
+        w = np.empty(body.n_dofs)
+        errors: dict[str, np.ndarray] = {}
+        if fac.fixed.size:
+            alpha = problem.alpha
+            error_now = state.u[fac.fixed] - active.targets(t0, dim)
+            error_before = np.concatenate(
+                [
+                    state.constraint_errors.get(name, error_now[s])
+                    for name, s in zip(active.names, active.slices, strict=True)
+                ]
+            )
+            scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
+            shifted = (
+                active.targets(t1, dim)
+                + (2.0 / dt**2 + 2.0 * alpha / dt) / scale * error_now
+                - (1.0 / dt**2) / scale * error_before
+            )
+            w[fac.fixed] = (shifted - state.u[fac.fixed]) / dt
+            errors = active.split(error_now)
+            w[fac.free] = fac.factor.solve(rhs[fac.free] - fac.S_free_fixed @ w[fac.fixed])
+        else:
+            w[:] = fac.factor.solve(rhs)
+        contact_force = None
+        if contact is not None:
+            context = StepContext(
+                t0, dt, theta, state, w.copy(), lambda dofs: fac.response(dofs, hth)
+            )
+            contact_force = contact(context)
+            touched = np.flatnonzero(contact_force)
+            if touched.size:
+                w += fac.response(touched, hth) @ contact_force[touched]
+        if fac.fixed.size:
+            reactions = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
+            if contact_force is not None:
+                reactions -= contact_force[fac.fixed]
+        else:
+            reactions = np.zeros(0)
+
+        u1 = state.u + dt * w
+        v1 = (w - (1 - theta) * state.v) / theta if problem.inertia else w
+        zeta1 = fac.decay[:, None] * state.zeta + fac.gain[:, None] * w[None, :]
+        new = State(t1, state.step + 1, u1, v1, w, zeta1, active.split(reactions), errors)
+        energy = (
+            self._energy(problem, fac, state, new, f0, f1, reactions, contact_force)
+            if with_energy
+            else None
+        )
+        return new, energy
+
+    def _energy(
+        self,
+        problem: Problem,
+        fac: _Factored,
+        old: State,
+        new: State,
+        f0: np.ndarray,
+        f1: np.ndarray,
+        reactions: np.ndarray,
+        contact_force: np.ndarray | None,
+    ) -> StepEnergy:
+        """Exact energy terms of this step: each computed on its own so their sum can be checked."""
+        body, theta, dt = problem.body, self.theta, new.t - old.t
+        du, w = new.u - old.u, new.w
+        energy = StepEnergy()
+        energy.work["gravity"] = float(du @ problem.gravity_force())
+        energy.work["external"] = float(du @ (theta * f1 + (1 - theta) * f0))
+        energy.work["constraints"] = float(du[fac.fixed] @ reactions) if reactions.size else 0.0
+        if contact_force is not None:
+            energy.work["contacts"] = float(du @ contact_force)
+        if fac.M is not None:
+            dv = new.v - old.v
+            energy.numerical["inertia"] = float((theta - 0.5) * dv @ (fac.M @ dv))
+        for index, term in enumerate(body.terms):
+            K = body.matrix(body.term_data(term))
+            key = f"{index}:{term.label}"
+            if term.source == "u":
+                energy.numerical[key] = float((theta - 0.5) * du @ (K @ du))
+            elif term.source == "w":
+                energy.dissipated[key] = float(dt * w @ (K @ w))
+            else:
+                m = int(term.source)
+                tau, E = body.mode_taus[m], fac.decay[m]
+                a = tau * w
+                b = old.zeta[m] - a
+                Ka, Kb = K @ a, K @ b
+                energy.dissipated[key] = float(
+                    (
+                        dt * a @ Ka
+                        + 2 * fac.gain[m] * a @ Kb
+                        + 0.5 * tau * -np.expm1(-2 * dt / tau) * b @ Kb
+                    )
+                    / tau
+                )
+                zeta_mean = fac.mean_zeta[m] * old.zeta[m] + fac.mean_w[m] * w
+                energy.numerical[key] = float(
+                    (2 * theta - 1) * dt * w @ (K @ (new.zeta[m] - zeta_mean))
+                )
+        return energy

@@ -1,0 +1,138 @@
+"""The state of a body and the problem an integrator advances: body, constraints, loads.
+
+`State` is everything that changes in a step: time, displacement u, velocity v, the velocity
+over the last step w = (u_{n+1} - u_n)/dt (what dashpots felt), the internal variable zeta of
+each Maxwell mode, and the multipliers of the active constraints. `Problem` is what stays put:
+the body, its constraint set, gravity and nodal loads, whether inertia is on, and alpha.
+Integrators read a Problem and a State and return the next State; they never log or print.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from softmj.core.body import Body
+from softmj.core.constraints import ConstraintSet
+from softmj.core.validate import finite_array, positive
+from softmj.errors import ConstraintError, SolverError
+
+#: Default Baumgarte constant [1/s], the lecture's value.
+DEFAULT_ALPHA = 1e6
+
+
+@dataclass(frozen=True)
+class State:
+    """State of one body at time t (arrays are node-interleaved DOF vectors).
+
+    Attributes:
+        t: time [s]; step: number of steps taken.
+        u: displacement from the rest shape [m], shape (n_dofs,).
+        v: velocity [m/s], shape (n_dofs,).
+        w: mean velocity over the last step [m/s], shape (n_dofs,).
+        zeta: internal variables of the Maxwell modes [m], shape (n_modes, n_dofs); the
+            lecture's f_lam, f_mu of a mode are its k_lam zeta, k_mu zeta.
+        multipliers: per active constraint, the force it exerts on the body [N], flattened
+            like the constraint's DOFs (node-major).
+        constraint_errors: per constraint, A^T u - b at the previous step [m] (Baumgarte).
+    """
+
+    t: float
+    step: int
+    u: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    zeta: np.ndarray
+    multipliers: dict[str, np.ndarray] = field(default_factory=dict)
+    constraint_errors: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def rest(cls, body: Body, t: float = 0.0) -> State:
+        zeros = np.zeros(body.n_dofs)
+        return cls(t, 0, zeros, zeros.copy(), zeros.copy(), np.zeros((body.n_modes, body.n_dofs)))
+
+    def evolve(self, **changes: object) -> State:
+        return replace(self, **changes)
+
+    def positions(self, body: Body) -> np.ndarray:
+        """Current node positions [m], shape (n_nodes, dim)."""
+        return body.mesh.points + self.u.reshape(-1, body.dim)
+
+
+@dataclass(frozen=True)
+class NodalLoad:
+    """External force on nodes: a constant (k, dim) array or a callable t -> array [N]."""
+
+    nodes: np.ndarray
+    force: object
+
+    def evaluate(self, t: float, dim: int) -> np.ndarray:
+        value = self.force(t) if callable(self.force) else self.force
+        value = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(value)):
+            raise SolverError(f"nodal load returned a non-finite force at t={t}")
+        return np.broadcast_to(value, (len(self.nodes), dim))
+
+
+@dataclass
+class Problem:
+    """What an integrator advances: a body with constraints, loads and switches.
+
+    Attributes:
+        body: the soft body.
+        constraints: its named constraints.
+        gravity: gravitational acceleration [m/s^2], shape (dim,), or None.
+        loads: named nodal loads [N].
+        inertia: False for a quasi-static body (M = 0).
+        alpha: Baumgarte constant [1/s] of the lecture's constraint stabilization.
+        external: optional callable (t) -> nodal force (n_dofs,) [N] added to the loads, for
+            forces computed outside the core (the coupling layer's contacts).
+    """
+
+    body: Body
+    constraints: ConstraintSet
+    gravity: np.ndarray | None = None
+    loads: dict[str, NodalLoad] = field(default_factory=dict)
+    inertia: bool = True
+    alpha: float = DEFAULT_ALPHA
+    external: Callable[[float], np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        self.alpha = positive(self.alpha, "alpha", SolverError)
+        if self.gravity is not None:
+            self.gravity = finite_array(self.gravity, "gravity", SolverError)
+            if self.gravity.shape != (self.body.dim,):
+                raise SolverError(
+                    f"gravity must have shape ({self.body.dim},), got {self.gravity.shape}"
+                )
+        self._gravity_load = (
+            self.body.gravity_load(self.gravity) if self.gravity is not None else None
+        )
+
+    def add_load(self, name: str, nodes: np.ndarray, force: object) -> None:
+        nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+        bad = nodes[(nodes < 0) | (nodes >= self.body.mesh.n_nodes)]
+        if bad.size:
+            raise ConstraintError(f"load {name!r} names unknown nodes {bad[:10].tolist()}")
+        if not callable(force):
+            force = finite_array(force, f"load {name!r} force", SolverError)
+        self.loads[name] = NodalLoad(nodes, force)
+
+    def gravity_force(self) -> np.ndarray:
+        """Nodal gravity forces [N], shape (n_dofs,) (zeros without gravity)."""
+        if self._gravity_load is None:
+            return np.zeros(self.body.n_dofs)
+        return self._gravity_load
+
+    def applied_force(self, t: float) -> np.ndarray:
+        """Nodal loads plus external forces at time t [N], gravity excluded, shape (n_dofs,)."""
+        dim = self.body.dim
+        total = np.zeros((self.body.mesh.n_nodes, dim))
+        for load in self.loads.values():
+            np.add.at(total, load.nodes, load.evaluate(t, dim))
+        force = total.ravel()
+        if self.external is not None:
+            force = force + self.external(t)
+        return force

@@ -1,0 +1,202 @@
+"""Stepping one body: the user-facing driver around a Problem, a State and an integrator.
+
+    sim = Simulation(body, dt=1e-3)
+    sim.fix("base", mesh.nodes_in_box(...))
+    sim.prescribe("push", nodes, ([0, 1, 2], [0, -0.08, -0.08]), components=(1,), end=2.0)
+    records = sim.run(until=7.0)
+
+Every step is checked for divergence (non-finite or runaway state), which raises a
+`DivergenceError` naming the body, the step and the quantity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from softmj.core.body import Body
+from softmj.core.constraints import Constraint, ConstraintSet
+from softmj.core.energy import EnergyAccount
+from softmj.core.integrators import Integrator, Reference, make_integrator
+from softmj.core.problem import DEFAULT_ALPHA, Problem, State
+from softmj.core.validate import positive
+from softmj.errors import DivergenceError, SolverError
+
+#: A displacement larger than this many body sizes counts as divergence.
+RUNAWAY_SIZES = 1e3
+
+RECORDABLE = ("u", "v", "zeta", "multipliers")
+
+
+@dataclass
+class Records:
+    """What a run recorded: times [s], fields per recorded step, energy totals per step [J]."""
+
+    t: list[float] = field(default_factory=list)
+    fields: dict[str, list] = field(default_factory=dict)
+    energy: list[dict[str, float]] = field(default_factory=list)
+
+    def array(self, name: str) -> np.ndarray:
+        """A recorded field stacked over steps, shape (n_records, ...)."""
+        if name not in self.fields:
+            raise KeyError(f"field {name!r} was not recorded; recorded: {sorted(self.fields)}")
+        return np.array(self.fields[name])
+
+
+class Simulation:
+    """One soft body, its constraints and loads, advanced by an integrator at a fixed dt."""
+
+    def __init__(
+        self,
+        body: Body,
+        *,
+        dt: float,
+        integrator: str | Integrator = "implicit",
+        gravity: Sequence[float] | None = None,
+        inertia: bool = True,
+        alpha: float = DEFAULT_ALPHA,
+        energy: bool = False,
+    ) -> None:
+        self.dt = positive(dt, "dt", SolverError)
+        self.problem = Problem(
+            body,
+            ConstraintSet(body.mesh.n_nodes, body.dim),
+            gravity=None if gravity is None else np.asarray(gravity, float),
+            inertia=inertia,
+            alpha=alpha,
+        )
+        self.integrator = make_integrator(integrator)
+        self.state = State.rest(body)
+        self.account = EnergyAccount.start(self.problem, self.state) if energy else None
+        extent = np.ptp(body.mesh.points, axis=0).max()
+        self._runaway = RUNAWAY_SIZES * float(extent)
+
+    @property
+    def body(self) -> Body:
+        return self.problem.body
+
+    # Constraints and loads -------------------------------------------------------------------
+
+    def add_constraint(self, name: str, constraint: Constraint) -> None:
+        self.problem.constraints.add(name, constraint)
+
+    def fix(
+        self,
+        name: str,
+        nodes: object,
+        components: Sequence[int] | None = None,
+        start: float = -np.inf,
+        end: float = np.inf,
+    ) -> None:
+        """Hold components of nodes at their rest position over [start, end)."""
+        self.add_constraint(
+            name, Constraint(nodes=nodes, components=components, start=start, end=end)
+        )
+
+    def prescribe(
+        self,
+        name: str,
+        nodes: object,
+        path: object,
+        components: Sequence[int] | None = None,
+        start: float = -np.inf,
+        end: float = np.inf,
+    ) -> None:
+        """Drive components of nodes along a displacement path [m] over [start, end)."""
+        self.add_constraint(
+            name,
+            Constraint(nodes=nodes, components=components, path=path, start=start, end=end),
+        )
+
+    def release(self, name: str) -> Constraint:
+        """Remove a constraint now (its nodes are free from the next step on)."""
+        return self.problem.constraints.remove(name)
+
+    def add_load(self, name: str, nodes: object, force: object) -> None:
+        """A nodal force [N]: constant (k, dim) array or callable of time."""
+        self.problem.add_load(name, np.asarray(nodes), force)
+
+    # Stepping --------------------------------------------------------------------------------
+
+    def step(self) -> State:
+        """Advance one step."""
+        new, energy = self.integrator.step(
+            self.problem, self.state, self.dt, with_energy=self.account is not None
+        )
+        self._accept(new)
+        if self.account is not None and energy is not None:
+            self.account.add(self.problem, new, energy)
+        return new
+
+    def _accept(self, state: State) -> None:
+        for quantity in ("u", "v", "zeta"):
+            if not math.isfinite(float(getattr(state, quantity).sum())):
+                self._diverged(state, quantity, "is not finite")
+        if np.abs(state.u).max() > self._runaway:
+            self._diverged(state, "u", f"exceeds {self._runaway:.3g} m")
+        self.state = state
+
+    def _diverged(self, state: State, quantity: str, what: str) -> None:
+        raise DivergenceError(
+            f"body {self.body.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
+            f"{quantity} {what}; try a smaller dt or the implicit integrator"
+        )
+
+    def run(
+        self,
+        until: float,
+        record_every: int = 1,
+        record: Sequence[str] = ("u",),
+        observe: Callable[[State], None] | None = None,
+    ) -> Records:
+        """Step until time `until` [s]; record fields every `record_every` steps."""
+        unknown = set(record) - set(RECORDABLE)
+        if unknown:
+            raise SolverError(f"cannot record {sorted(unknown)}; recordable: {list(RECORDABLE)}")
+        n_steps = int(round((until - self.state.t) / self.dt))
+        records = Records(fields={name: [] for name in record})
+        self._record(records, record)
+        if isinstance(self.integrator, Reference):
+            states = self._reference_states(n_steps)
+        else:
+            states = None
+        for index in range(n_steps):
+            if states is None:
+                state = self.step()
+            else:
+                state = states[index]
+                self._accept(state)
+            if observe is not None:
+                observe(state)
+            if (index + 1) % record_every == 0 or index + 1 == n_steps:
+                self._record(records, record)
+        return records
+
+    def _reference_states(self, n_steps: int) -> list[State]:
+        """All states of a reference run, one solve_ivp per stretch of one constraint set."""
+        assert isinstance(self.integrator, Reference)
+        t0, dt = self.state.t, self.dt
+        times = t0 + dt * np.arange(1, n_steps + 1)
+        keys = [self.problem.constraints.active(t - dt, tol=1e-9 * dt).key for t in times]
+        states: list[State] = []
+        current, start = self.state, 0
+        for stop in range(1, n_steps + 1):
+            if stop == n_steps or keys[stop] != keys[start]:
+                chunk = self.integrator.integrate(self.problem, current, times[start:stop])
+                states.extend(chunk)
+                current, start = chunk[-1], stop
+        return states
+
+    def _record(self, records: Records, names: Sequence[str]) -> None:
+        state = self.state
+        records.t.append(state.t)
+        for name in names:
+            value = getattr(state, name)
+            records.fields[name].append(
+                {k: v.copy() for k, v in value.items()} if isinstance(value, dict) else value.copy()
+            )
+        if self.account is not None:
+            records.energy.append(self.account.totals())
