@@ -292,7 +292,7 @@ class Implicit:
                 energy.dissipated[key] = float(dt * w @ (K @ w))
             else:
                 m = int(term.source)
-                tau, E = body.mode_taus[m], fac.decay[m]
+                tau = body.mode_taus[m]
                 a = tau * w
                 b = old.zeta[m] - a
                 Ka, Kb = K @ a, K @ b
