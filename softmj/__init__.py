@@ -1,0 +1,83 @@
+"""softmj: rheological soft bodies with linear finite elements, co-simulated with MuJoCo.
+
+The FE core (this namespace) imports numpy and scipy only. The MuJoCo coupling lives in
+`softmj.coupling`, rerun recording in `softmj.recording`; neither is imported here.
+"""
+
+from softmj.core.body import Body
+from softmj.core.constraints import Constraint, FunctionPath, PiecewiseLinear
+from softmj.core.integrators import INTEGRATORS, make_integrator
+from softmj.core.mesh import Mesh
+from softmj.core.meshfile import read_mesh, write_mesh
+from softmj.core.meshgen import box, cylinder, disk, rectangle
+from softmj.core.outputs import element_strain, element_stress, von_mises
+from softmj.core.problem import State
+from softmj.core.rheology import (
+    Dashpot,
+    Elastic,
+    GeneralizedMaxwell,
+    KelvinVoigt,
+    LamePair,
+    Material,
+    Maxwell,
+    MaxwellBranch,
+    Spring,
+    StandardLinearSolid,
+    ThreeElement,
+    ThreeElementBranch,
+    lame,
+)
+from softmj.core.simulation import Records, Simulation
+from softmj.errors import (
+    ConstraintError,
+    CouplingError,
+    DivergenceError,
+    MaterialError,
+    MeshError,
+    SceneError,
+    SoftMJError,
+    SolverError,
+)
+
+__all__ = [
+    "INTEGRATORS",
+    "Body",
+    "Constraint",
+    "ConstraintError",
+    "CouplingError",
+    "Dashpot",
+    "DivergenceError",
+    "Elastic",
+    "FunctionPath",
+    "GeneralizedMaxwell",
+    "KelvinVoigt",
+    "LamePair",
+    "Material",
+    "MaterialError",
+    "Maxwell",
+    "MaxwellBranch",
+    "Mesh",
+    "MeshError",
+    "PiecewiseLinear",
+    "Records",
+    "SceneError",
+    "Simulation",
+    "SoftMJError",
+    "SolverError",
+    "Spring",
+    "StandardLinearSolid",
+    "State",
+    "ThreeElement",
+    "ThreeElementBranch",
+    "box",
+    "cylinder",
+    "disk",
+    "element_strain",
+    "element_stress",
+    "lame",
+    "make_integrator",
+    "read_mesh",
+    "rectangle",
+    "von_mises",
+    "write_mesh",
+]

@@ -1,0 +1,79 @@
+"""Element strain and stress of a state: total and per branch term, and von Mises.
+
+P1 gradients are constant, so one evaluation per element is exact. Stress of a branch term is
+(lam I_lam + mu I_mu) B x, with x the term's variable (u, the step velocity w, or a mode's
+zeta); the total stress is their sum. Voigt order (xx, yy, xy) in 2D and
+(xx, yy, zz, yz, zx, xy) in 3D, engineering shear strain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softmj.core.body import Body, Term
+from softmj.core.fem import cell_dofs, lame_operators
+from softmj.core.problem import State
+
+
+def element_strain(body: Body, u: np.ndarray) -> np.ndarray:
+    """Voigt strain of each element [-], shape (n_cells, 3) in 2D or (n_cells, 6)."""
+    return np.einsum("eij,ej->ei", body.B, u[cell_dofs(body.mesh)])
+
+
+def _term_variable(term: Term, state: State) -> np.ndarray:
+    if term.source == "u":
+        return state.u
+    if term.source == "w":
+        return state.w
+    return state.zeta[int(term.source)]
+
+
+def term_stress(body: Body, term: Term, state: State) -> np.ndarray:
+    """Stress of one branch term [Pa], shape (n_cells, n_strain); zero outside its region."""
+    I_lam, I_mu = lame_operators(body.dim)
+    strain = element_strain(body, _term_variable(term, state))
+    stress = strain @ (term.lam * I_lam + term.mu * I_mu).T
+    stress[body.mesh.regions != term.region] = 0.0
+    return stress
+
+
+def branch_stresses(body: Body, state: State) -> dict[str, np.ndarray]:
+    """Stress of each branch [Pa] keyed "region r: label", shape (n_cells, n_strain) each."""
+    out: dict[str, np.ndarray] = {}
+    for term in body.terms:
+        key = f"region {term.region}: {term.label}"
+        out[key] = out.get(key, 0.0) + term_stress(body, term, state)
+    return out
+
+
+def element_stress(body: Body, state: State) -> np.ndarray:
+    """Total Cauchy stress of each element [Pa], shape (n_cells, 3) in 2D or (n_cells, 6)."""
+    return sum(term_stress(body, term, state) for term in body.terms)
+
+
+def out_of_plane_stress(body: Body, state: State) -> np.ndarray:
+    """sigma_zz of a 2D body [Pa], shape (n_cells,): lam-channel trace in plane strain, 0 in
+    plane stress."""
+    if body.dim != 2 or body.plane == "stress":
+        return np.zeros(body.mesh.n_cells)
+    total = np.zeros(body.mesh.n_cells)
+    for term in body.terms:
+        strain = element_strain(body, _term_variable(term, state))
+        trace = strain[:, 0] + strain[:, 1]
+        total += np.where(body.mesh.regions == term.region, term.lam * trace, 0.0)
+    return total
+
+
+def von_mises(body: Body, state: State) -> np.ndarray:
+    """Von Mises equivalent stress of each element [Pa], shape (n_cells,)."""
+    s = element_stress(body, state)
+    if body.dim == 2:
+        sxx, syy, sxy = s.T
+        szz = out_of_plane_stress(body, state)
+        syz = szx = np.zeros_like(sxx)
+    else:
+        sxx, syy, szz, syz, szx, sxy = s.T
+    return np.sqrt(
+        0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2)
+        + 3.0 * (sxy**2 + syz**2 + szx**2)
+    )
