@@ -228,9 +228,13 @@ class Implicit:
                 + (2.0 / dt**2 + 2.0 * alpha / dt) / scale * error_now
                 - (1.0 / dt**2) / scale * error_before
             )
-            w[fac.fixed] = (shifted - state.u[fac.fixed]) / dt
+            w_fixed = (shifted - state.u[fac.fixed]) / dt
+            w[fac.fixed] = w_fixed
             errors = active.split(error_now)
-            w[fac.free] = fac.factor.solve(rhs[fac.free] - fac.S_free_fixed @ w[fac.fixed])
+            rhs_free = rhs[fac.free]
+            if w_fixed.any():
+                rhs_free -= fac.S_free_fixed @ w_fixed
+            w[fac.free] = fac.factor.solve(rhs_free)
         else:
             w[:] = fac.factor.solve(rhs)
         contact_force = None
