@@ -107,8 +107,10 @@ class Problem:
                 raise SolverError(
                     f"gravity must have shape ({self.body.dim},), got {self.gravity.shape}"
                 )
+        self._no_force = np.zeros(self.body.n_dofs)
+        self._no_force.setflags(write=False)
         self._gravity_load = (
-            self.body.gravity_load(self.gravity) if self.gravity is not None else None
+            self.body.gravity_load(self.gravity) if self.gravity is not None else self._no_force
         )
 
     def add_load(self, name: str, nodes: np.ndarray, force: object) -> None:
@@ -122,12 +124,12 @@ class Problem:
 
     def gravity_force(self) -> np.ndarray:
         """Nodal gravity forces [N], shape (n_dofs,) (zeros without gravity)."""
-        if self._gravity_load is None:
-            return np.zeros(self.body.n_dofs)
         return self._gravity_load
 
     def applied_force(self, t: float) -> np.ndarray:
         """Nodal loads plus external forces at time t [N], gravity excluded, shape (n_dofs,)."""
+        if not self.loads and self.external is None:
+            return self._no_force
         dim = self.body.dim
         total = np.zeros((self.body.mesh.n_nodes, dim))
         for load in self.loads.values():

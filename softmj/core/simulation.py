@@ -20,7 +20,7 @@ import numpy as np
 from softmj.core.body import Body
 from softmj.core.constraints import Constraint, ConstraintSet
 from softmj.core.energy import EnergyAccount
-from softmj.core.integrators import Integrator, Reference, make_integrator
+from softmj.core.integrators import Implicit, Integrator, Reference, make_integrator
 from softmj.core.problem import DEFAULT_ALPHA, Problem, State
 from softmj.core.validate import positive
 from softmj.errors import DivergenceError, SolverError
@@ -69,6 +69,11 @@ class Simulation:
             alpha=alpha,
         )
         self.integrator = make_integrator(integrator)
+        if energy and not isinstance(self.integrator, Implicit):
+            raise SolverError(
+                f"the energy account is exact for the implicit integrators only, not "
+                f"{self.integrator.name!r}"
+            )
         self.state = State.rest(body)
         self.account = EnergyAccount.start(self.problem, self.state) if energy else None
         extent = np.ptp(body.mesh.points, axis=0).max()
