@@ -6,8 +6,10 @@ a constant strain rate and its state has a closed form: for a Maxwell mode zeta'
     zeta_{n+1} = E zeta_n + tau (1 - E) w,         E = exp(-h / tau),
     zeta_avg   = phi1 zeta_n + tau (1 - phi1) w,   phi1 = (1 - E) / (h / tau)  (mean over step).
 
-This is exact for ramp-and-hold histories whose kinks fall on step boundaries, and stays exact
-and stable for tau far below h (the mode becomes a dashpot) or far above (a spring). Momentum
+This is exact for strain-driven ramp-and-hold histories whose kinks fall on step boundaries
+(relaxation tests reproduce closed forms to round-off at any dt), second order for
+stress-driven ones, and stays stable for tau far below h (the mode becomes a dashpot) or far
+above (a spring). Momentum
 and the springs use the theta-rule
 
     M (v_{n+1} - v_n) = h F_theta,   w = theta v_{n+1} + (1 - theta) v_n,
@@ -15,7 +17,9 @@ and the springs use the theta-rule
 
 with zeta_theta = (2 theta - 1) zeta_{n+1} + (2 - 2 theta) zeta_avg. theta = 1 (default) is
 backward Euler: L-stable, first order in inertia, numerically dissipative; theta = 1/2 is the
-trapezoidal rule: second order, conserves elastic energy. For a fixed dt and constraint set the
+trapezoidal rule: second order, conserves elastic energy, but only A-stable: a start that is
+out of balance (a step load on a quasi-static Maxwell body, a sudden release) rings with a
+growth factor near -1 + h/(3 tau) per step instead of decaying, so keep it for smooth loading. For a fixed dt and constraint set the
 matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m) is constant: it is factorized once.
 
 Constrained DOFs are eliminated, not added as multiplier rows: the lecture's Baumgarte law
