@@ -1,0 +1,170 @@
+"""The dependency direction is checked by machine: the core never loads mujoco or rerun.
+
+Two guards, as STYLE.md asks: a fresh interpreter imports the FE core and looks at
+`sys.modules`, and ruff's banned-api rule (TID251), configured in pyproject.toml, flags an
+import of mujoco or rerun outside the folders allowed to make it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FORBIDDEN = ("mujoco", "rerun")
+#: Layers above the core that `import softmj` must not pull in eagerly.
+UPPER_LAYERS = ("softmj.coupling", "softmj.recording", "softmj.bench")
+
+PROBE = """
+import importlib, json, pkgutil, sys
+import softmj
+eager = sorted(sys.modules)
+import softmj.core
+for info in pkgutil.walk_packages(softmj.core.__path__, "softmj.core."):
+    importlib.import_module(info.name)
+print(json.dumps({"eager": eager, "core": sorted(sys.modules)}))
+"""
+
+
+def fresh_python(code: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def loaded() -> dict[str, list[str]]:
+    result = fresh_python(PROBE)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def offenders(modules: list[str], roots: tuple[str, ...]) -> list[str]:
+    return [m for m in modules if any(m == r or m.startswith(r + ".") for r in roots)]
+
+
+def test_importing_softmj_loads_neither_mujoco_nor_rerun(loaded):
+    assert "softmj" in loaded["eager"]
+    assert offenders(loaded["eager"], FORBIDDEN) == []
+
+
+def test_every_core_module_imports_without_mujoco_or_rerun(loaded):
+    core = [m for m in loaded["core"] if m.startswith("softmj.core.")]
+    assert len(core) >= 10  # the walk really imported the core's modules
+    assert offenders(loaded["core"], FORBIDDEN) == []
+
+
+def test_importing_softmj_does_not_pull_in_the_upper_layers(loaded):
+    assert offenders(loaded["eager"], UPPER_LAYERS) == []
+
+
+def test_the_probe_would_notice_mujoco():
+    """Positive control: the same check sees mujoco when something does import it."""
+    pytest.importorskip("mujoco")
+    result = fresh_python("import sys, mujoco; print('mujoco' in sys.modules)")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "True"
+
+
+# ruff's banned-api rule --------------------------------------------------------------------
+
+
+def ruff_command() -> list[str]:
+    found = shutil.which("ruff")
+    if found:
+        return [found]
+    probe = subprocess.run([sys.executable, "-m", "ruff", "--version"], capture_output=True)
+    if probe.returncode == 0:
+        return [sys.executable, "-m", "ruff"]
+    pytest.skip("ruff is not installed (pip install 'softmj[test]' provides it)")
+
+
+def ruff(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*ruff_command(), *args],
+        cwd=ROOT,
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_pyproject_bans_mujoco_and_rerun():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    lint = config["tool"]["ruff"]["lint"]
+    assert "TID" in lint["select"] or "TID251" in lint["select"]
+    banned = lint["flake8-tidy-imports"]["banned-api"]
+    assert set(FORBIDDEN) <= set(banned)
+    ignores = lint.get("per-file-ignores", {})
+    assert not any(
+        pattern.startswith("softmj/core") and "TID251" in rules
+        for pattern, rules in ignores.items()
+    ), "the core must not be exempt from the banned-api rule"
+
+
+def test_ruff_banned_api_passes_on_the_package():
+    """`ruff check` restricted to TID251: the package imports mujoco/rerun only where allowed.
+
+    Restricted to the rule under test so unrelated lint (line length in files being edited)
+    does not mask or fake an architecture failure.
+    """
+    result = ruff("check", "--no-cache", "--select", "TID251", "softmj")
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize(
+    "source", ["import mujoco\n", "import rerun as rr\n", "from rerun import blueprint\n"]
+)
+@pytest.mark.parametrize("where", ["softmj/core/_probe.py", "softmj/errors_probe.py"])
+def test_ruff_flags_a_forbidden_import_in_the_core(where, source):
+    """Positive control through stdin: the configured rule fires where it must."""
+    result = ruff(
+        "check", "--no-cache", "--select", "TID251", "--stdin-filename", where, "-", stdin=source
+    )
+    assert result.returncode == 1
+    assert "TID251" in result.stdout
+
+
+def test_ruff_allows_mujoco_in_the_coupling_layer():
+    result = ruff(
+        "check",
+        "--no-cache",
+        "--select",
+        "TID251",
+        "--stdin-filename",
+        "softmj/coupling/_probe.py",
+        "-",
+        stdin="import mujoco\n",
+    )
+    assert result.returncode == 0, result.stdout
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="pyproject.toml gap: per-file-ignores switch TID251 off entirely for softmj/coupling "
+    "and softmj/bench, so they may import rerun unflagged, although DESIGN.md §6 lets only the "
+    "logging layer import rerun (fix: a softmj/coupling/ruff.toml that extends the root config "
+    "and bans only rerun)",
+)
+@pytest.mark.parametrize("where", ["softmj/coupling/_probe.py", "softmj/bench/_probe.py"])
+def test_ruff_flags_rerun_in_the_coupling_layer(where):
+    result = ruff(
+        "check",
+        "--no-cache",
+        "--select",
+        "TID251",
+        "--stdin-filename",
+        where,
+        "-",
+        stdin="import rerun\n",
+    )
+    assert "TID251" in result.stdout
