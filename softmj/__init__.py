@@ -8,7 +8,6 @@ from softmj.core.body import Body
 from softmj.core.constraints import Constraint, FunctionPath, PiecewiseLinear
 from softmj.core.integrators import INTEGRATORS, make_integrator
 from softmj.core.mesh import Mesh
-from softmj.core.meshfile import read_mesh, write_mesh
 from softmj.core.meshgen import box, cylinder, disk, rectangle
 from softmj.core.outputs import element_strain, element_stress, von_mises
 from softmj.core.problem import State
@@ -38,6 +37,17 @@ from softmj.errors import (
     SoftMJError,
     SolverError,
 )
+
+_LAZY = {"read_mesh", "write_mesh"}  # meshio (and what it pulls in) loads only when used
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from softmj.core import meshfile
+
+        return getattr(meshfile, name)
+    raise AttributeError(f"module 'softmj' has no attribute {name!r}")
+
 
 __all__ = [
     "INTEGRATORS",

@@ -6,7 +6,8 @@ upper-left diagonal; E = 1 MPa, nu = 0.48, rho = 1000 kg/m^3; three-element mate
 c1 = 40 Pa s (Voigt dashpot) and c2 = 2 MPa s (series dashpot); bottom row fixed; the middle top
 nodes (14, 15 of 4x4 or 94-97 of 10x10, 1-based) pushed 8 cm down at constant speed over 1 s with
 x and y constrained, held 1 s, released for 5 s; alpha = 1e6. The layered variant gives the
-middle horizontal strip of triangles 0.2 E. The point of the sample is the residual dent.
+triangles of the middle horizontal third (the middle row of squares of 4x4) 0.2 E. The point
+of the sample is the residual dent.
 """
 
 from __future__ import annotations
@@ -66,8 +67,7 @@ def build(
     base = material or lecture_material()
     if layered:
         centroids_y = mesh.points[mesh.cells].mean(axis=1)[:, 1]
-        row = np.floor(centroids_y / (SIDE / (nodes - 1))).astype(int)
-        middle = row == (nodes - 1) // 2
+        middle = (centroids_y > SIDE / 3) & (centroids_y < 2 * SIDE / 3)
         mesh = mesh.with_regions(middle.astype(int))
         soft = material_scaled(base, SOFT_RATIO) if material else lecture_material(SOFT_RATIO)
         materials: Material | dict[int, Material] = {0: base, 1: soft}

@@ -148,13 +148,6 @@ def test_ruff_allows_mujoco_in_the_coupling_layer():
     assert result.returncode == 0, result.stdout
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pyproject.toml gap: per-file-ignores switch TID251 off entirely for softmj/coupling "
-    "and softmj/bench, so they may import rerun unflagged, although DESIGN.md §6 lets only the "
-    "logging layer import rerun (fix: a softmj/coupling/ruff.toml that extends the root config "
-    "and bans only rerun)",
-)
 @pytest.mark.parametrize("where", ["softmj/coupling/_probe.py", "softmj/bench/_probe.py"])
 def test_ruff_flags_rerun_in_the_coupling_layer(where):
     result = ruff(

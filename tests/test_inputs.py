@@ -171,12 +171,6 @@ def test_non_finite_generator_sizes():
     refuses(lambda: rectangle(0.1, INF, 3, 3), MeshError, "height", "inf")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: Mesh.__post_init__ casts regions with np.array(..., dtype=int64) without "
-    "checking them; NaN/inf give an 'invalid value in cast' RuntimeWarning and a garbage tag, "
-    "1.5 is silently truncated to 1",
-)
 @pytest.mark.parametrize("bad", [NAN, INF, 1.5])
 def test_non_finite_or_fractional_region_tags(bad):
     regions = np.zeros(MESH.n_cells)
@@ -276,13 +270,6 @@ def test_non_finite_nodal_load(bad):
     refuses(s.step, SolverError, "non-finite", "t=0")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: Problem.add_load stores a constant force without checking it broadcasts "
-    "to (len(nodes), dim); the first step then fails inside NodalLoad.evaluate with numpy's "
-    "bare ValueError ('operands could not be broadcast'), which names neither the load nor a "
-    "shape",
-)
 def test_nodal_load_of_the_wrong_shape():
     s = supported()
     refuses(lambda: s.add_load("poke", [7, 8], [[1.0, 0.0, 0.0]]), SoftMJError, "'poke'")
@@ -308,11 +295,6 @@ def test_bad_baumgarte_constant(alpha):
     refuses(lambda: sim(alpha=alpha), SolverError, "alpha", repr(alpha))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: Simulation.run computes int(round((until - t) / dt)) unchecked; "
-    "until=nan raises numpy's bare ValueError ('cannot convert float NaN to integer')",
-)
 def test_run_until_nan():
     refuses(lambda: supported().run(NAN), SoftMJError, "until")
 
@@ -341,15 +323,6 @@ def test_unknown_record_field():
     refuses(lambda: supported().run(0.01, record=("stress",)), SolverError, "'stress'", "'u'")
 
 
-CHOLMOD_RAISES = pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="core bug: linsolve.Factorization.__init__ does not catch cholespy's own "
-    "ValueError('Matrix is not positive definite!'), raised (with a CHOLMOD warning on stderr) "
-    "when a pivot of the singular matrix comes out negative rather than ~0, so its "
-    "singularity check never turns it into the SolverError; which way it goes depends on "
-    "round-off (here: the lecture's ThreeElement, nu = 0.48)",
-)
 SUPPORTS = {"none": (), "one-node": ([0], None), "one-node-and-a-roller": ([0, 1], (1,))}
 
 
@@ -360,7 +333,7 @@ SUPPORTS = {"none": (), "one-node": ([0], None), "one-node-and-a-roller": ([0, 1
         Elastic(1e6, 0.3),
         KelvinVoigt(1e6, 10.0, 0.3),
         Maxwell(1e6, 1e3, 0.3),
-        pytest.param(GOOD, marks=CHOLMOD_RAISES, id="ThreeElement"),
+        pytest.param(GOOD, id="ThreeElement"),
     ],
     ids=lambda m: m.name,
 )

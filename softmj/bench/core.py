@@ -8,7 +8,7 @@ Three parts, all measured in this one process so the ratios are fair on a noisy 
 2. MuJoCo 4's own flex elasticity (integrator="discrete") on the same 10x10x10 tet mesh and dt:
    `flex_ratio` = softmj step time / MuJoCo step time, timed alternately.
 3. Accuracy against time on the lecture scene: the residual dent at t = 7 s of each integrator
-   and dt against a tight reference, with the wall time of each run.
+   and dt against the exact exponential reference, with the wall time of each run.
 """
 
 from __future__ import annotations
@@ -158,11 +158,11 @@ def accuracy_table(quick: bool, reference_rtol: float) -> dict:
     }
 
 
-def run(quick: bool = False, reference_rtol: float = 1e-7) -> dict:
+def run(quick: bool = False) -> dict:
     cases = step_cases(quick)
     steps = {name: measure_steps(sim) for name, sim in cases.items()}
     flex = flex_comparison(cases["box 10x10x10 (3D)"])
-    accuracy = accuracy_table(quick, reference_rtol if not quick else 1e-5)
+    accuracy = accuracy_table(quick)
     return {
         "dt": DT,
         "steps": steps,
@@ -193,7 +193,7 @@ def report(result: dict) -> str:
     acc = result["accuracy"]
     ref = acc["reference"]
     lines.append(
-        f"Accuracy vs time, lecture scene: residual at 7 s; reference Radau rtol={ref['rtol']:g}"
+        f"Accuracy vs time, lecture scene 10x10: residual at 7 s; exact exponential reference"
         f" = {ref['residual_cm']:.6f} cm in {ref['wall_s']:.1f} s"
     )
     lines.append(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -244,6 +245,11 @@ class Body:
     def matrix(self, data: np.ndarray) -> sp.csr_matrix:
         """A global matrix on the body's pattern from a data vector."""
         return self.pattern.matrix(data)
+
+    @cached_property
+    def term_matrices(self) -> tuple[sp.csr_matrix, ...]:
+        """The global matrix of each stress term (same order as `terms`), built once."""
+        return tuple(self.matrix(self.term_data(term)) for term in self.terms)
 
     def term_data(self, term: Term) -> np.ndarray:
         """The global matrix data of one stress term, lam J_lam^r + mu J_mu^r."""

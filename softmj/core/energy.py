@@ -40,11 +40,11 @@ def kinetic_energy(problem: Problem, state: State) -> float:
 def stored_energies(body: Body, state: State) -> dict[str, float]:
     """Elastic energy in each spring term and Maxwell mode term [J]."""
     stored = {}
-    for index, term in enumerate(body.terms):
+    for index, (term, K) in enumerate(zip(body.terms, body.term_matrices, strict=True)):
         if term.source == "w":
             continue
         x = state.u if term.source == "u" else state.zeta[int(term.source)]
-        stored[f"{index}:{term.label}"] = float(0.5 * x @ (body.matrix(body.term_data(term)) @ x))
+        stored[f"{index}:{term.label}"] = float(0.5 * x @ (K @ x))
     return stored
 
 

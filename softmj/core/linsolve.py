@@ -14,6 +14,11 @@ from cholespy import CholeskySolverD, MatrixType
 
 from softmj.errors import SolverError
 
+SINGULAR = (
+    "the system matrix is singular or not positive definite (a quasi-static body needs "
+    "supports that remove every rigid motion)"
+)
+
 #: Largest relative residual accepted when checking a fresh factorization.
 FACTOR_CHECK_RTOL = 1e-6
 
@@ -29,22 +34,22 @@ class Factorization:
             return
         if not np.all(np.isfinite(coo.data)):
             raise SolverError(f"{what}: the system matrix has NaN or inf entries")
-        self._solver = CholeskySolverD(
-            self.n,
-            coo.row.astype(np.int32),
-            coo.col.astype(np.int32),
-            np.ascontiguousarray(coo.data, dtype=np.float64),
-            MatrixType.COO,
-        )
+        try:
+            self._solver = CholeskySolverD(
+                self.n,
+                coo.row.astype(np.int32),
+                coo.col.astype(np.int32),
+                np.ascontiguousarray(coo.data, dtype=np.float64),
+                MatrixType.COO,
+            )
+        except ValueError as error:  # CHOLMOD: "Matrix is not positive definite!"
+            raise SolverError(f"{what}: {SINGULAR}") from error
         probe = np.random.default_rng(0).standard_normal(self.n)
         residual = matrix @ self.solve(probe) - probe
         if not np.all(np.isfinite(residual)) or np.linalg.norm(residual) > FACTOR_CHECK_RTOL * (
             np.linalg.norm(probe)
         ):
-            raise SolverError(
-                f"{what}: the system matrix is singular or not positive definite "
-                "(a quasi-static body needs supports that remove every rigid motion)"
-            )
+            raise SolverError(f"{what}: {SINGULAR}")
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         b = np.ascontiguousarray(rhs, dtype=np.float64)

@@ -59,8 +59,15 @@ class Mesh:
                 f"mesh cells {bad[:10].tolist()} refer to nodes outside 0..{len(points) - 1}"
             )
         cells.setflags(write=False)
-        regions = np.zeros(len(cells), np.int64) if self.regions is None else self.regions
-        regions = np.array(regions, dtype=np.int64)
+        raw_regions = np.zeros(len(cells), np.int64) if self.regions is None else self.regions
+        raw_regions = np.asarray(raw_regions)
+        if raw_regions.dtype.kind not in "iu" and not (
+            raw_regions.dtype.kind == "f"
+            and np.all(np.isfinite(raw_regions))
+            and np.all(raw_regions == np.round(raw_regions))
+        ):
+            raise MeshError(f"mesh regions must be integer tags, got {raw_regions[:5]!r}...")
+        regions = raw_regions.astype(np.int64)
         if regions.shape != (len(cells),):
             raise MeshError(f"mesh regions must have shape ({len(cells)},), got {regions.shape}")
         regions.setflags(write=False)

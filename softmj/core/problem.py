@@ -67,13 +67,24 @@ class NodalLoad:
 
     nodes: np.ndarray
     force: object
+    name: str = "load"
 
     def evaluate(self, t: float, dim: int) -> np.ndarray:
         value = self.force(t) if callable(self.force) else self.force
-        value = np.asarray(value, dtype=float)
+        try:
+            value = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise SolverError(f"load {self.name!r} force is not numeric: {value!r}") from None
         if not np.all(np.isfinite(value)):
-            raise SolverError(f"nodal load returned a non-finite force at t={t}")
-        return np.broadcast_to(value, (len(self.nodes), dim))
+            raise SolverError(f"load {self.name!r} force is non-finite at t={t}: {value}")
+        shape = (len(self.nodes), dim)
+        try:
+            return np.broadcast_to(value, shape)
+        except ValueError:
+            raise SolverError(
+                f"load {self.name!r} force of shape {value.shape} does not broadcast to {shape}"
+                " (nodes, dim)"
+            ) from None
 
 
 @dataclass
@@ -118,9 +129,14 @@ class Problem:
         bad = nodes[(nodes < 0) | (nodes >= self.body.mesh.n_nodes)]
         if bad.size:
             raise ConstraintError(f"load {name!r} names unknown nodes {bad[:10].tolist()}")
+        load = NodalLoad(
+            nodes,
+            force if callable(force) else finite_array(force, f"load {name!r} force", SolverError),
+            name,
+        )
         if not callable(force):
-            force = finite_array(force, f"load {name!r} force", SolverError)
-        self.loads[name] = NodalLoad(nodes, force)
+            load.evaluate(0.0, self.body.dim)  # refuse a bad shape now, not at the first step
+        self.loads[name] = load
 
     def gravity_force(self) -> np.ndarray:
         """Nodal gravity forces [N], shape (n_dofs,) (zeros without gravity)."""

@@ -20,7 +20,12 @@ import numpy as np
 from softmj.core.body import Body
 from softmj.core.constraints import Constraint, ConstraintSet
 from softmj.core.energy import EnergyAccount
-from softmj.core.integrators import Implicit, Integrator, Reference, make_integrator
+from softmj.core.integrators import (
+    SEGMENT_INTEGRATORS,
+    Implicit,
+    Integrator,
+    make_integrator,
+)
 from softmj.core.problem import DEFAULT_ALPHA, Problem, State
 from softmj.core.validate import positive
 from softmj.errors import DivergenceError, SolverError
@@ -158,14 +163,18 @@ class Simulation:
         observe: Callable[[State], None] | None = None,
     ) -> Records:
         """Step until time `until` [s]; record fields every `record_every` steps."""
+        if not math.isfinite(until):
+            raise SolverError(f"run until must be a finite time [s], got {until!r}")
+        if int(record_every) != record_every or record_every < 1:
+            raise SolverError(f"record_every must be an integer >= 1, got {record_every!r}")
         unknown = set(record) - set(RECORDABLE)
         if unknown:
             raise SolverError(f"cannot record {sorted(unknown)}; recordable: {list(RECORDABLE)}")
         n_steps = int(round((until - self.state.t) / self.dt))
         records = Records(fields={name: [] for name in record})
         self._record(records, record)
-        if isinstance(self.integrator, Reference):
-            states = self._reference_states(n_steps)
+        if isinstance(self.integrator, SEGMENT_INTEGRATORS):
+            states = self._segment_states(n_steps)
         else:
             states = None
         for index in range(n_steps):
@@ -180,9 +189,9 @@ class Simulation:
                 self._record(records, record)
         return records
 
-    def _reference_states(self, n_steps: int) -> list[State]:
-        """All states of a reference run, one solve_ivp per stretch of one constraint set."""
-        assert isinstance(self.integrator, Reference)
+    def _segment_states(self, n_steps: int) -> list[State]:
+        """All states of a reference run, one call per stretch of one constraint set."""
+        assert isinstance(self.integrator, SEGMENT_INTEGRATORS)
         t0, dt = self.state.t, self.dt
         times = t0 + dt * np.arange(1, n_steps + 1)
         keys = [self.problem.constraints.active(t - dt, tol=1e-9 * dt).key for t in times]

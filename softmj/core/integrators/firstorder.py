@@ -72,10 +72,10 @@ class FirstOrderSystem:
         force = -(self.K @ u) - self.C @ v
         for K_m, z in zip(self.K_modes, zeta, strict=True):
             force -= K_m @ z
-        force = force + (f if u.ndim == 1 else f[:, None])
+        force = force + (f if f.ndim == u.ndim else f[:, None])
         a = np.empty_like(u)
         if self.fixed.size:
-            tgt = target if u.ndim == 1 else target[:, None]
+            tgt = target if target.ndim == u.ndim else target[:, None]
             a[self.fixed] = tgt - 2 * alpha * v[self.fixed] - alpha**2 * u[self.fixed]
             a[self.free] = self.mass.solve(force[self.free] - self.M_free_fixed @ a[self.fixed])
             multipliers = self.M_fixed_rows @ a - force[self.fixed]

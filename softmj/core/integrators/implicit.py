@@ -19,8 +19,9 @@ with zeta_theta = (2 theta - 1) zeta_{n+1} + (2 - 2 theta) zeta_avg. theta = 1 (
 backward Euler: L-stable, first order in inertia, numerically dissipative; theta = 1/2 is the
 trapezoidal rule: second order, conserves elastic energy, but only A-stable: a start that is
 out of balance (a step load on a quasi-static Maxwell body, a sudden release) rings with a
-growth factor near -1 + h/(3 tau) per step instead of decaying, so keep it for smooth loading. For a fixed dt and constraint set the
-matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m) is constant: it is factorized once.
+growth factor near -1 + h/(3 tau) per step instead of decaying, so keep it for smooth loading.
+For a fixed dt and constraint set the matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m)
+is constant: it is factorized once.
 
 Constrained DOFs are eliminated, not added as multiplier rows: the lecture's Baumgarte law
 e'' + 2 alpha e' + alpha^2 e = 0, discretized by backward differences of e = u_p - b, fixes
@@ -291,8 +292,7 @@ class Implicit:
         if fac.M is not None:
             dv = new.v - old.v
             energy.numerical["inertia"] = float((theta - 0.5) * dv @ (fac.M @ dv))
-        for index, term in enumerate(body.terms):
-            K = body.matrix(body.term_data(term))
+        for index, (term, K) in enumerate(zip(body.terms, body.term_matrices, strict=True)):
             key = f"{index}:{term.label}"
             if term.source == "u":
                 energy.numerical[key] = float((theta - 0.5) * du @ (K @ du))
