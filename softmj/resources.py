@@ -1,0 +1,61 @@
+"""Where softmj's bundled files are: the MuJoCo models and the bundled scenes.
+
+An installed wheel carries the repository's top-level `models/` as `softmj/models` (hatchling
+force-include), read through `importlib.resources`; a source checkout has no `softmj/models`,
+so the repository's `models/` next to the package is used instead.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from softmj.errors import SoftMJError
+
+
+class ResourceError(SoftMJError, FileNotFoundError):
+    """A bundled model or scene is missing, or a name points outside its folder."""
+
+
+def models_dir() -> Path:
+    """The folder holding the MuJoCo models (installed `softmj/models` or the checkout's)."""
+    installed = Path(str(resources.files("softmj") / "models"))
+    if installed.is_dir():
+        return installed
+    checkout = Path(__file__).resolve().parent.parent / "models"
+    if checkout.is_dir():
+        return checkout
+    raise ResourceError(f"no models folder: neither {installed} nor {checkout} exists")
+
+
+def model_names() -> list[str]:
+    """The MJCF files under the models folder, as relative paths."""
+    root = models_dir()
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*.xml"))
+
+
+def model_path(name: str) -> Path:
+    """The path of model `name` ("pusher.xml", or "models/pusher.xml") under the models folder.
+
+    Raises:
+        ResourceError: the file does not exist or the name leaves the models folder; the
+            message lists the models there are.
+    """
+    root = models_dir().resolve()
+    relative = Path(name)
+    if relative.parts[:1] == ("models",):
+        relative = Path(*relative.parts[1:])
+    path = (root / relative).resolve()
+    if relative.is_absolute() or not path.is_relative_to(root):
+        raise ResourceError(f"model {name!r} must be a path under {root}; models: {model_names()}")
+    if not path.is_file():
+        raise ResourceError(f"no model {name!r} in {root}; models: {model_names()}")
+    return path
+
+
+def bundled_scene(name: str) -> Path:
+    """A scene file shipped inside the package (softmj/scene/bundled/<name>.toml)."""
+    path = Path(str(resources.files("softmj.scene") / "bundled" / f"{name}.toml"))
+    if not path.is_file():
+        raise ResourceError(f"no bundled scene {name!r} (looked for {path})")
+    return path
