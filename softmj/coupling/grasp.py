@@ -1,0 +1,86 @@
+"""Grasp constraints: soft nodes held in a finger body's frame while it moves.
+
+At the grasp each chosen node's world position X_i is frozen in the finger body's frame,
+q_i = R_f^T (X_i - p_f). Afterwards the node is pinned (all components) to where that
+material point of the finger will be: the target displacement at time t is
+
+    u_i(t) = to_core(p_f(t) + R_f(t) q_i) - x_i^rest,
+
+with the finger pose predicted from its pose and velocity at the start of the coupling step
+t_n: p_f(t) = p_n + v_n (t - t_n), R_f(t) = exp([w_n] (t - t_n)) R_n. The core imposes it as a
+moving constraint (a row block of A); its multipliers are the grasp forces on the body, and
+their exact opposite goes to the finger body.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from softmj.core.constraints import Constraint, FunctionPath
+from softmj.coupling.placement import Placement, rotation_about
+
+
+@dataclass
+class FingerMotion:
+    """A finger body's pose and velocity at the start of the current coupling step (world).
+
+    Attributes:
+        t: time [s]; position (3,) [m]; rotation (3, 3); linear (3,) [m/s] velocity of the body
+        frame origin; angular (3,) [rad/s].
+    """
+
+    t: float = 0.0
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    linear: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    angular: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted world position (3,) and rotation (3, 3) at time t [s]."""
+        h = t - self.t
+        position = self.position + h * self.linear
+        rate = float(np.linalg.norm(self.angular))
+        if rate == 0.0:
+            return position, self.rotation
+        return position, rotation_about(self.angular, rate * h) @ self.rotation
+
+
+@dataclass
+class Grasp:
+    """Nodes of one soft body held by one finger body.
+
+    Attributes:
+        name: constraint name in the soft body's constraint set.
+        geom: MuJoCo id of the pad geom that triggered the grasp; body: its body id.
+        nodes: held nodes, shape (k,).
+        anchors: their positions in the finger body frame [m], shape (k, 3).
+        motion: the finger's current motion (updated every coupling step).
+    """
+
+    name: str
+    geom: int
+    body: int
+    nodes: np.ndarray
+    anchors: np.ndarray
+    motion: FingerMotion
+
+    def constraint(self, placement: Placement, rest: np.ndarray, start: float) -> Constraint:
+        """The core constraint pinning the nodes to the moving anchors, active from `start`."""
+        rest_nodes = rest[self.nodes]
+
+        def displacement(t: float) -> np.ndarray:
+            position, rotation = self.motion.pose(t)
+            world = position + self.anchors @ rotation.T
+            return placement.to_body(world) - rest_nodes
+
+        return Constraint(
+            nodes=self.nodes, path=FunctionPath(displacement, time_scale=1.0), start=start
+        )
+
+
+def anchor(placement: Placement, positions: np.ndarray, motion: FingerMotion) -> np.ndarray:
+    """Finger-frame coordinates [m], shape (k, 3), of core node positions, shape (k, dim)."""
+    world = placement.to_world(positions)
+    return (world - motion.position) @ motion.rotation
