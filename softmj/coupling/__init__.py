@@ -1,0 +1,47 @@
+"""Co-simulation of softmj soft bodies with MuJoCo rigid bodies (the only layer importing mujoco).
+
+A `CoSimulation` steps soft bodies (`SoftBodySpec`: a core Body posed in the world by a
+`Placement`) with a MuJoCo model; a `ScenarioRunner` plays timed `Phase`s (actuator or mocap
+targets, grasp/release events) on it. See softmj.coupling.cosim for the coupling step.
+"""
+
+from softmj.coupling.cosim import CoSimulation, SoftBody, SoftBodySpec
+from softmj.coupling.placement import Placement, rotation_about
+from softmj.coupling.record import (
+    BodyStep,
+    Exchange,
+    StepRecord,
+    Timings,
+    action_reaction_mismatch,
+)
+from softmj.coupling.scenario import (
+    INTERPOLATIONS,
+    Event,
+    Grasp,
+    Phase,
+    Release,
+    Scenario,
+    ScenarioRunner,
+    weight,
+)
+
+__all__ = [
+    "INTERPOLATIONS",
+    "BodyStep",
+    "CoSimulation",
+    "Event",
+    "Exchange",
+    "Grasp",
+    "Phase",
+    "Placement",
+    "Release",
+    "Scenario",
+    "ScenarioRunner",
+    "SoftBody",
+    "SoftBodySpec",
+    "StepRecord",
+    "Timings",
+    "action_reaction_mismatch",
+    "rotation_about",
+    "weight",
+]
