@@ -1,0 +1,482 @@
+"""Co-simulation with MuJoCo: action = reaction, no tunnelling, residual dents, grasp slip,
+names and divergence (expected values from closed forms or independent computations)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from softmj import Body, Elastic, KelvinVoigt, box, rectangle
+from softmj.coupling import (
+    CoSimulation,
+    Phase,
+    Placement,
+    ScenarioRunner,
+    SoftBodySpec,
+    action_reaction_mismatch,
+    rotation_about,
+)
+from softmj.errors import CouplingError, DivergenceError
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+sys.path.insert(0, str(ROOT / "examples"))
+
+import grasp_lift_3d  # noqa: E402
+import push_2d  # noqa: E402
+
+
+def _block(nx: int = 13, ny: int = 7, material=None) -> Body:
+    mesh = rectangle(0.06, 0.03, nx, ny, diagonal="alternating", origin=(-0.03, 0.0))
+    return Body(
+        mesh=mesh,
+        material=material or Elastic(7e4, 0.45),
+        density=1100.0,
+        thickness=0.02,
+        name="block",
+    )
+
+
+def _planar(body: Body, **kwargs) -> CoSimulation:
+    spec = SoftBodySpec(name="block", body=body, placement=Placement.planar())
+    return CoSimulation(MODELS / "pusher_planar.xml", [spec], **kwargs)
+
+
+# Placement -----------------------------------------------------------------------------------
+
+
+def test_planar_placement_maps_core_xy_to_world_xz() -> None:
+    placement = Placement.planar(x=0.1, z=0.2, y=0.05)
+    np.testing.assert_allclose(placement.to_world([[1.0, 2.0]]), [[1.1, 0.05, 2.2]])
+    np.testing.assert_allclose(placement.vectors_to_world([[1.0, 2.0]]), [[1.0, 0.0, 2.0]])
+    np.testing.assert_allclose(placement.gravity([0, 0, -9.81]), [0.0, -9.81])
+    turned = Placement.planar(angle=np.pi / 2)  # core x -> world -z (right-hand rule about y)
+    np.testing.assert_allclose(turned.vectors_to_world([[1.0, 0.0]]), [[0, 0, -1]], atol=1e-15)
+    with pytest.raises(CouplingError, match="rotation must be about world y"):
+        Placement(dim=2, rotation=rotation_about([1, 0, 0], 0.3))
+    with pytest.raises(CouplingError, match="proper rotation"):
+        Placement(dim=3, rotation=np.diag([1.0, 1.0, -1.0]))
+    rotated = Placement(dim=3, position=np.ones(3), rotation=rotation_about([0, 0, 1], 0.7))
+    points = np.random.default_rng(1).standard_normal((5, 3))
+    np.testing.assert_allclose(rotated.to_body(rotated.to_world(points)), points, atol=1e-15)
+
+
+# Action = reaction ----------------------------------------------------------------------------
+
+
+def _independent_check(cosim: CoSimulation, soft_name: str):
+    """An observer: per step, (a) each MuJoCo body's xfrc_applied (read from MuJoCo) against
+    the force and torque of the recorded per-node forces whose geom belongs to it, and (b) the
+    momentum balance of the soft body, 1^T M (v1 - v0) / dt - m g, against minus the sum of all
+    forces written to MuJoCo. Returns the observer and the list of relative mismatches."""
+    m = cosim.mujoco.model
+    soft = cosim.soft(soft_name)
+    body = soft.spec.body
+    M = body.mass_matrix()
+    dim = body.dim
+    gravity_total = soft.sim.problem.gravity_force().reshape(-1, dim).sum(axis=0)
+    previous = {"v": soft.state.v.copy()}
+    mismatches: list[float] = []
+
+    def observe(c: CoSimulation) -> None:
+        record = c.last
+        xfrc = c.mujoco.data.xfrc_applied.copy()
+        step = record.bodies[soft_name]
+        points = np.concatenate([step.contact_points, step.grasp_points])
+        forces = np.concatenate([step.contact_forces, step.grasp_forces])
+        geoms = np.concatenate([step.contact_geoms, step.grasp_geoms]).astype(int)
+        owners = m.geom_bodyid[geoms]
+        for b in range(m.nbody):
+            mine = owners == b
+            received = np.concatenate(
+                [
+                    forces[mine].sum(axis=0),
+                    np.cross(points[mine] - record.xipos[b], forces[mine]).sum(axis=0),
+                ]
+            )
+            scale = np.linalg.norm(received)
+            if scale > 0:
+                mismatches.append(np.linalg.norm(received + xfrc[b]) / scale)
+            else:
+                assert np.all(xfrc[b] == 0.0)
+        v = c.soft(soft_name).state.v
+        momentum = (M @ (v - previous["v"])).reshape(-1, dim).sum(axis=0) / c.dt
+        received_core = momentum - gravity_total
+        received_world = soft.placement.vectors_to_world(received_core[None])[0]
+        applied = xfrc[:, :3].sum(axis=0)
+        scale = np.linalg.norm(received_world)
+        if scale > 1e-6:
+            mismatches.append(np.linalg.norm(received_world + applied) / scale)
+        previous["v"] = v.copy()
+
+    return observe, mismatches
+
+
+def test_action_equals_reaction_2d_push() -> None:
+    cosim = _planar(_block(), dt=1e-3)
+    observe, mismatches = _independent_check(cosim, "block")
+    phases = [
+        Phase(0.05, targets={"act_z": 0.042}),
+        Phase(0.15, targets={"act_z": 0.034, "act_x": 0.01}, interpolation="smooth"),
+        Phase(0.05),
+    ]
+    ScenarioRunner(cosim, phases).run(observe=observe)
+    finger = cosim.mujoco.id("body", "finger")
+    assert abs(cosim.last.bodies["block"].force_from(finger)[2]) > 1.0  # really pressed
+    assert len(mismatches) > 200
+    assert max(mismatches) <= 1e-9
+    assert action_reaction_mismatch(cosim.last) <= 1e-12
+
+
+def test_action_equals_reaction_3d_grasp_with_torque() -> None:
+    cosim = grasp_lift_3d.build("elastic", 1e-3, nodes=4)
+    observe, mismatches = _independent_check(cosim, "cube")
+    phases = grasp_lift_3d.scenario(squeeze=4e-3, lift=0.01, hold=0.02, scale=0.25)[:5]
+    torques = []
+
+    def both(c: CoSimulation) -> None:
+        observe(c)
+        torques.append(np.abs(c.mujoco.data.xfrc_applied[:, 3:]).max())
+
+    ScenarioRunner(cosim, phases).run(observe=both)
+    assert cosim.soft("cube").grasps, "the pads grasped the cube"
+    assert max(torques) > 1e-3  # off-centre forces: the torque part is exercised
+    assert max(mismatches) <= 1e-9
+
+
+# Contact behaviour ---------------------------------------------------------------------------
+
+
+def test_fast_finger_does_not_tunnel() -> None:
+    """The finger hits the block's side at 0.5 m/s (0.5 mm per 1 ms step): no node ends up
+    inside the finger disc, and the block is pushed ahead of it."""
+    cosim = _planar(_block(), dt=1e-3)
+    d = cosim.mujoco.data
+    # start level with the block's mid-height, 12 mm left of its face, moving at 0.5 m/s
+    d.qpos[:] = [-0.05, 0.015]
+    d.qvel[:] = [0.5, 0.0]
+    d.ctrl[:] = [-0.05, 0.015]
+    mujoco.mj_forward(cosim.mujoco.model, d)
+    soft = cosim.soft("block")
+    tip = cosim.mujoco.id("geom", "finger_tip")
+    depths, speeds = [], []
+
+    def observe(c: CoSimulation) -> None:
+        centre = c.mujoco.data.geom_xpos[tip]
+        world = soft.world_positions()
+        gap = np.hypot(world[:, 0] - centre[0], world[:, 2] - centre[2]) - 0.008
+        depths.append(-gap.min())
+        speeds.append(c.mujoco.data.qvel[0])
+
+    ramp = [Phase(0.044, targets={"act_x": -0.028}), Phase(0.02)]  # 0.5 m/s command
+    ScenarioRunner(cosim, ramp).run(observe=observe)
+    assert max(speeds) > 0.45
+    assert max(depths) < 1e-4  # never more than 0.1 mm inside the disc
+    x = soft.world_positions()[:, 0]
+    assert d.geom_xpos[tip][0] + 0.008 < x.min() + 1e-4  # the finger stayed on its side
+    assert x.min() > -0.03 + 1e-3  # and pushed the block along
+
+
+@pytest.mark.parametrize(
+    ("material", "low", "high"), [("elastic", -0.02, 0.02), ("maxwell", 0.5, 3.0)]
+)
+def test_push_residual(material: str, low: float, high: float) -> None:
+    """Pressed 5 mm and withdrawn: an elastic block springs back, a Maxwell block keeps a
+    dent (its flow time c/E = 1.4 s is comparable to the hold)."""
+    result = push_2d.run(material, duration=0.8, nodes=(13, 7))
+    assert 4.0 < result["peak_force_N"] < 8.0
+    assert low < result["residual_depth_mm"] < high
+    assert result["max_action_reaction_rel"] <= 1e-9
+
+
+def test_three_element_push_keeps_a_dent() -> None:
+    result = push_2d.run("three_element", duration=0.8, nodes=(13, 7))
+    assert result["residual_depth_mm"] > 0.5
+
+
+def test_grasped_cube_lifted_and_held_does_not_slip() -> None:
+    result = grasp_lift_3d.run(hold=0.3, scale=0.5, nodes=4)
+    assert result["lift_mm"] == pytest.approx(50.0, abs=1.0)
+    assert result["slip_mm"] <= 1.0
+    assert result["grip_force_N"] > 1.0
+    assert result["max_action_reaction_rel"] <= 1e-9
+
+
+def test_mocap_geom_carries_trajectory_velocity() -> None:
+    xml = """
+    <mujoco><worldbody>
+      <body name="hand" mocap="true" pos="0 0 0.1">
+        <geom name="ball" type="sphere" size="0.01"/></body>
+    </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
+    cosim = CoSimulation(model, [SoftBodySpec(name="cube", body=body, gravity=False)], dt=1e-3)
+    runner = ScenarioRunner(cosim, [Phase(0.1, targets={"hand": [0.05, 0.0, 0.1]})])
+    velocities = []
+
+    def observe(c: CoSimulation) -> None:
+        velocities.append(c.mujoco.geom_velocity(c.mujoco.id("geom", "ball"))[1].copy())
+
+    runner.run(observe=observe)
+    # linear ramp: 0.05 m in 0.1 s; the velocity set for the step is still current after it
+    np.testing.assert_allclose(np.array(velocities)[:-1], [[0.5, 0.0, 0.0]] * 99, atol=1e-9)
+    np.testing.assert_allclose(cosim.mujoco.data.mocap_pos[0], [0.05, 0.0, 0.1], atol=1e-12)
+
+
+# Names, divergence, NaN guards ----------------------------------------------------------------
+
+
+def test_unknown_names_list_valid_ones() -> None:
+    body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
+    cosim = CoSimulation(MODELS / "gripper.xml", [SoftBodySpec(name="cube", body=body)])
+    cases = [
+        (lambda: cosim.mujoco.id("body", "hand"), "unknown body 'hand'", "'finger_left'"),
+        (lambda: cosim.set_ctrl("act_y", 0.0), "unknown actuator 'act_y'", "'act_open'"),
+        (lambda: cosim.mujoco.id("joint", "wrist"), "unknown joint 'wrist'", "'gantry_z'"),
+        (lambda: cosim.grasp(["pad_top"]), "unknown geom 'pad_top'", "'pad_right'"),
+        (lambda: cosim.soft("dough"), "unknown soft body 'dough'", "['cube']"),
+    ]
+    for call, head, valid in cases:
+        with pytest.raises(CouplingError) as info:
+            call()
+        assert head in str(info.value) and valid in str(info.value)
+    with pytest.raises(CouplingError) as info:
+        CoSimulation(
+            MODELS / "gripper.xml", [SoftBodySpec(name="cube", body=body, geoms=["floor"])]
+        )
+    text = str(info.value)
+    assert "unknown geom 'floor'" in text
+    assert "valid geom names: ['table', 'palm', 'pad_left', 'finger_left_link'" in text
+    with pytest.raises(CouplingError, match=r"unknown keyframe 'start'; valid keyframes: \['home'"):
+        CoSimulation(
+            MODELS / "gripper.xml", [SoftBodySpec(name="cube", body=body)], keyframe="start"
+        )
+
+
+def test_contact_filter_follows_contype_conaffinity() -> None:
+    body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
+    specs = [
+        SoftBodySpec(name="default", body=body),
+        SoftBodySpec(name="env_only", body=body, contype=2, conaffinity=0),
+        SoftBodySpec(name="listed", body=body, geoms=["pad_left"]),
+    ]
+    cosim = CoSimulation(MODELS / "gripper.xml", specs)
+    geoms = {name: [g.name for g in soft.geoms] for name, soft in cosim.bodies.items()}
+    assert geoms["default"] == ["table", "palm", "pad_left", "pad_right"]  # links are 0/0
+    assert geoms["env_only"] == ["table"]  # contype 2 & table conaffinity 2
+    assert geoms["listed"] == ["pad_left"]
+
+
+def test_soft_divergence_names_body_and_step_and_spares_mujoco() -> None:
+    cosim = _planar(_block(material=KelvinVoigt(7e4, 10.0, 0.45)), dt=1e-3)
+    cosim.run(until=0.003)
+    soft = cosim.soft("block")
+    soft.add_load("blow", np.arange(3), np.full((3, 2), 1e300))
+    before = cosim.mujoco.data.xfrc_applied.copy()
+    with pytest.raises(DivergenceError, match=r"soft body 'block' diverged at step 4 "):
+        cosim.step()
+    d = cosim.mujoco.data
+    assert np.all(np.isfinite(d.xfrc_applied)) and np.array_equal(d.xfrc_applied, before)
+    assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+
+
+def test_mujoco_divergence_names_the_step() -> None:
+    xml = """
+    <mujoco><worldbody><body name="ball" pos="0 0 1"><freejoint/>
+      <geom type="sphere" size="0.01" mass="0.1"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
+    cosim = CoSimulation(model, [SoftBodySpec(name="cube", body=body, gravity=False)], dt=1e-3)
+    cosim.run(until=0.002)
+    cosim.mujoco.data.qvel[2] = 1e12  # beyond mjMAXVAL
+    with pytest.raises(DivergenceError, match=r"diverged at coupling step 2 .*BADQVEL"):
+        cosim.step()
+
+
+def test_nan_never_written_to_mujoco() -> None:
+    body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
+    xml = """
+    <mujoco><worldbody><body name="hand" mocap="true" pos="0 0 0.1">
+      <geom type="sphere" size="0.01"/></body></worldbody>
+      <actuator><motor name="m" joint="j"/></actuator>
+      <worldbody><body name="b" pos="1 0 0"><joint name="j" type="slide"/>
+      <geom type="sphere" size="0.01" mass="0.1"/></body></worldbody></mujoco>"""
+    cosim = CoSimulation(mujoco.MjModel.from_xml_string(xml), [SoftBodySpec(name="c", body=body)])
+    d = cosim.mujoco.data
+    with pytest.raises(CouplingError, match="mocap position must be finite"):
+        cosim.set_mocap("hand", [np.nan, 0.0, 0.0])
+    with pytest.raises(CouplingError, match="actuator control must be finite"):
+        cosim.set_ctrl("m", np.inf)
+    with pytest.raises(
+        CouplingError, match=r"body 'b' is not a mocap body; mocap bodies: \['hand'\]"
+    ):
+        cosim.set_mocap("b", [0.0, 0.0, 0.0])
+    assert np.all(np.isfinite(d.mocap_pos)) and np.all(np.isfinite(d.ctrl))
+    with pytest.raises(DivergenceError, match="non-finite wrench"):
+        cosim.mujoco.write_wrenches(np.full((cosim.mujoco.model.nbody, 6), np.nan), step=7)
+    assert np.all(d.xfrc_applied == 0.0)
+
+
+def test_substeps_set_the_model_timestep() -> None:
+    cosim = _planar(_block(), dt=2e-3, substeps=4)
+    assert cosim.mujoco.model.opt.timestep == pytest.approx(5e-4)
+    cosim.run(until=0.01)
+    assert cosim.mujoco.data.time == pytest.approx(0.01)
+    assert cosim.soft("block").state.t == pytest.approx(0.01)
+    with pytest.raises(CouplingError, match="substeps must be an integer >= 1"):
+        _planar(_block(), substeps=0)
+
+
+# Closed forms: settling, friction threshold, Hertz, held indentation ----------------------------
+
+
+def test_block_settles_to_the_static_fe_solution() -> None:
+    """Resting on the table under gravity with sticking friction, the block's displacement is
+    the static solution K u = f_gravity of the same mesh with its bottom nodes held."""
+    import scipy.sparse.linalg as spla
+
+    body = _block()
+    spec = SoftBodySpec(name="block", body=body, placement=Placement.planar(), friction=1.5)
+    cosim = CoSimulation(MODELS / "pusher_planar.xml", [spec], dt=1e-3)
+    d = cosim.mujoco.data
+    d.qpos[1] = d.ctrl[1] = 0.2  # finger out of the way
+    mujoco.mj_forward(cosim.mujoco.model, d)
+    cosim.run(until=0.6)
+    soft = cosim.soft("block")
+    K = body.matrix(body.spring_data)
+    f = soft.sim.problem.gravity_force()
+    bottom = body.mesh.nodes_where(lambda p: p[:, 1] < 1e-12)
+    held = np.concatenate([2 * bottom, 2 * bottom + 1])
+    free = np.setdiff1d(np.arange(body.n_dofs), held)
+    static = np.zeros(body.n_dofs)
+    static[free] = spla.spsolve(K[free][:, free].tocsc(), f[free])
+    error = np.abs(soft.state.u - static).max() / np.abs(static).max()
+    assert error <= 1e-4
+    # the table carries the weight: net contact force = m g up
+    weight = body.total_mass() * 9.81
+    np.testing.assert_allclose(
+        cosim.last.bodies["block"].contact_total, [0, 0, weight], rtol=1e-6, atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("ratio", [0.95, 1.05])
+def test_block_slides_iff_push_exceeds_mu_n(ratio: float) -> None:
+    """A uniform sideways body force F = ratio mu m g (mu = 0.5, the table's): it sticks
+    below mu N and slides above, decelerated by a kinetic friction force mu N."""
+    body = _block()
+    cosim = _planar(body, dt=1e-3)
+    d = cosim.mujoco.data
+    d.qpos[1] = d.ctrl[1] = 0.2
+    mujoco.mj_forward(cosim.mujoco.model, d)
+    soft = cosim.soft("block")
+    cosim.run(until=0.1)  # settle
+    mu, g = 0.5, 9.81
+    push = np.column_stack([body.node_masses * ratio * mu * g, np.zeros(body.mesh.n_nodes)])
+    soft.add_load("push", np.arange(body.mesh.n_nodes), push)
+    share = body.node_masses / body.total_mass()
+    cosim.run(until=0.3)
+    v1 = share @ soft.state.v.reshape(-1, 2)[:, 0]
+    cosim.run(until=0.5)
+    v2 = share @ soft.state.v.reshape(-1, 2)[:, 0]
+    if ratio < 1:
+        assert abs(v1) < 1e-4 and abs(v2) < 1e-4
+    else:
+        assert v2 > v1 > 0.02
+        mu_kinetic = (ratio * mu * g - (v2 - v1) / 0.2) / g
+        assert mu_kinetic == pytest.approx(mu, rel=0.05)
+
+
+def _quarter_half_space(n: int, fine: int, length: float, a: float) -> Body:
+    """A graded quarter block [0, L]^2 x [-L, 0]: `fine` cells of a/4 from the corner (0, 0, 0),
+    then geometric growth to L."""
+    from scipy.optimize import brentq
+
+    from softmj import Mesh
+
+    h0 = 1.6 * a / fine
+    k = n - 1 - fine
+    r = brentq(lambda r: h0 * (r ** (k + 1) - r) / (r - 1) - (length - fine * h0), 1.0001, 50.0)
+    coords = np.concatenate(
+        [h0 * np.arange(fine + 1), fine * h0 + h0 * np.cumsum(r ** np.arange(1, k + 1))]
+    )
+    grid = box((1.0, 1.0, 1.0), (n, n, n))
+    index = np.rint(grid.points * (n - 1)).astype(int)
+    points = np.column_stack(
+        [coords[index[:, 0]], coords[index[:, 1]], -coords[(n - 1) - index[:, 2]]]
+    )
+    return Mesh(points=points, cells=grid.cells)
+
+
+def _indent(
+    material,
+    depths: list[float],
+    ramp_steps: int,
+    hold_steps: int,
+    dt: float,
+    nodes: int = 18,
+    mesh_depth: float = 5e-4,
+) -> np.ndarray:
+    """Quasi-static indentation of a quarter half-space (10 cm, graded towards the contact
+    for an indentation `mesh_depth`) by a frictionless mocap sphere (R = 1 cm) taken to each
+    depth in turn (ramp, hold): symmetry planes x = 0 and y = 0, bottom fixed. Returns the
+    indenter force [N] (full body, 4 x the quarter) after every step."""
+    radius, length = 0.01, 0.1
+    mesh = _quarter_half_space(nodes, 6, length, np.sqrt(radius * mesh_depth))
+    body = Body(mesh=mesh, material=material, density=1000.0, name="half")
+    xml = f"""<mujoco><worldbody><body name="ind" mocap="true" pos="0 0 {radius + 1e-4}">
+      <geom name="ball" type="sphere" size="{radius}" friction="0 0 0"/></body></worldbody>
+      </mujoco>"""
+    spec = SoftBodySpec(name="half", body=body, gravity=False, inertia=False, margin=3e-4)
+    cosim = CoSimulation(mujoco.MjModel.from_xml_string(xml), [spec], dt=dt, record=False)
+    soft = cosim.soft("half")
+    p, tol = mesh.points, 1e-12
+    bottom = p[:, 2] < -length + tol
+    soft.fix("bottom", np.flatnonzero(bottom))
+    soft.fix("sym_x", np.flatnonzero((p[:, 0] < tol) & ~bottom), components=(0,))
+    soft.fix("sym_y", np.flatnonzero((p[:, 1] < tol) & ~bottom & (p[:, 0] > tol)), components=(1,))
+    phases = []
+    for depth in depths:
+        phases.append(Phase(ramp_steps * dt, targets={"ind": [0.0, 0.0, radius - depth]}))
+        phases.append(Phase(hold_steps * dt))
+    forces = []
+    ScenarioRunner(cosim, phases).run(
+        observe=lambda c: forces.append(-4.0 * c.last.bodies["half"].contact_total[2])
+    )
+    return np.array(forces)
+
+
+def test_sphere_indentation_matches_hertz() -> None:
+    """F = 4/3 E* sqrt(R) d^1.5, E* = E / (1 - nu^2), within 10 %, and the d^1.5 law.
+
+    Linear tetrahedra are stiff: this mesh (4913 nodes, contact radius over ~4 cells) gives
+    +8.8 %; it falls slowly with refinement (+9.8 % at 16^3 nodes, +8.0 % at 20^3)."""
+    E, nu, R = 1e5, 0.3, 0.01
+    depths = [2.5e-4, 5e-4]
+    history = _indent(Elastic(E, nu), depths, ramp_steps=5, hold_steps=3, dt=1e-3)
+    forces = {depths[0]: history[7], depths[1]: history[-1]}
+    for depth, force in forces.items():
+        hertz = 4.0 / 3.0 * E / (1 - nu**2) * np.sqrt(R) * depth**1.5
+        assert force == pytest.approx(hertz, rel=0.10)
+    exponent = np.log(forces[5e-4] / forces[2.5e-4]) / np.log(2.0)
+    assert exponent == pytest.approx(1.5, abs=0.02)
+
+
+def test_held_indentation_of_a_standard_linear_solid_relaxes_like_its_modulus() -> None:
+    """Indentation held after a one-step ramp: the contact area stays put, so F(t)/F(0+) is
+    the material's relaxation E(t)/E0 = (E_inf + E1 exp(-t/tau)) / (E_inf + E1)."""
+    from softmj import StandardLinearSolid
+
+    E_inf, E1, tau, dt = 4e4, 6e4, 0.05, 5e-3
+    material = StandardLinearSolid(E_inf, E1, E1 * tau, 0.3)
+    forces = _indent(material, [5e-4], ramp_steps=1, hold_steps=30, dt=dt, nodes=10)
+    t = dt * np.arange(len(forces))  # time since the end of the ramp step
+    # the exact response to a one-step ramp of length dt (what the integrator computes)
+    ramp = tau / dt * -np.expm1(-dt / tau)
+    exact = (E_inf + E1 * ramp * np.exp(-t / tau)) / (E_inf + E1 * ramp)
+    np.testing.assert_allclose(forces / forces[0], exact, rtol=1e-3)
+    relaxation = (E_inf + E1 * np.exp(-t / tau)) / (E_inf + E1)
+    np.testing.assert_allclose(forces / forces[0], relaxation, rtol=0.03)
