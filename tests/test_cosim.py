@@ -480,3 +480,47 @@ def test_held_indentation_of_a_standard_linear_solid_relaxes_like_its_modulus() 
     np.testing.assert_allclose(forces / forces[0], exact, rtol=1e-3)
     relaxation = (E_inf + E1 * np.exp(-t / tau)) / (E_inf + E1)
     np.testing.assert_allclose(forces / forces[0], relaxation, rtol=0.03)
+
+
+# Grasp events and energy ---------------------------------------------------------------------
+
+
+def test_threshold_grasp_fires_on_force_and_release_frees_the_nodes() -> None:
+    """A grasp armed with a 2 N threshold attaches the pads' nodes at the first step after
+    each pad pushes with at least 2 N; release removes the constraints."""
+    from softmj.coupling import Grasp, Release
+
+    cosim = grasp_lift_3d.build("elastic", 1e-3, nodes=4)
+    soft = cosim.soft("cube")
+    pads = ("pad_left", "pad_right")
+    phases = [
+        Phase(0.1, targets={"act_z": 0.015}, interpolation="smooth"),
+        Phase(0.15, targets={"act_open": 0.026}, events=[Grasp(*pads, threshold=2.0)]),
+        Phase(0.02, events=[Release(*pads)]),
+    ]
+    history = []
+
+    def observe(c: CoSimulation) -> None:
+        history.append(
+            (bool(soft.grasps), min(c.contact_force(p) for p in pads), c.time, len(soft.grasps))
+        )
+
+    ScenarioRunner(cosim, phases).run(observe=observe)
+    first = next(i for i, (held, *_) in enumerate(history) if held)
+    assert history[first - 1][1] >= 2.0  # fired on the previous step's force ...
+    assert history[first - 2][1] < 2.0 or history[first - 2][0]  # ... not earlier
+    assert 0.1 < history[first][2] < 0.25 and history[first][3] == 2
+    assert not soft.grasps and not any(
+        name.startswith("grasp:") for name in soft.sim.problem.constraints.constraints
+    )
+
+
+def test_energy_account_closes_with_contacts() -> None:
+    spec = SoftBodySpec(name="block", body=_block(), placement=Placement.planar(), energy=True)
+    cosim = CoSimulation(MODELS / "pusher_planar.xml", [spec], dt=1e-3)
+    phases = [Phase(0.1, targets={"act_z": 0.034}, interpolation="smooth"), Phase(0.05)]
+    ScenarioRunner(cosim, phases).run()
+    account = cosim.soft("block").sim.account
+    totals = account.totals()
+    assert totals["work_contacts"] != 0.0
+    assert account.balance_error() <= 1e-9

@@ -66,6 +66,8 @@ class SoftBodySpec:
         gravity: apply the MuJoCo model's gravity to the body.
         inertia: False for a quasi-static body.
         alpha: Baumgarte constant [1/s] of the constraints.
+        energy: keep the core's exact energy account (contacts' work included) in
+            `soft.sim.account`.
     """
 
     name: str
@@ -79,6 +81,7 @@ class SoftBodySpec:
     gravity: bool = True
     inertia: bool = True
     alpha: float = DEFAULT_ALPHA
+    energy: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.body, Body):
@@ -122,6 +125,7 @@ class SoftBody:
             gravity=gravity,
             inertia=spec.inertia,
             alpha=spec.alpha,
+            energy=spec.energy,
         )
         self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
         self.boundary = spec.body.mesh.boundary_nodes()
@@ -429,7 +433,7 @@ class CoSimulation:
                 if info.id not in states:
                     states[info.id] = self._geom_state(info)
             for grasp in soft.grasps.values():
-                grasp.motion.__dict__.update(self._motion(grasp.body).__dict__)
+                grasp.motion.update(self._motion(grasp.body))
         xipos = side.data.xipos.copy()
         nbody = side.model.nbody
         wrenches = np.zeros((nbody, 6))
@@ -497,8 +501,12 @@ class CoSimulation:
         sim = soft.sim
         if not candidates.size:
             soft.solver.reset()
-        new, _ = sim.integrator.step(
-            sim.problem, sim.state, dt, contact=contact if candidates.size else None
+        new, energy = sim.integrator.step(
+            sim.problem,
+            sim.state,
+            dt,
+            with_energy=sim.account is not None,
+            contact=contact if candidates.size else None,
         )
         soft.check(new)
         forces = solved.get("forces", np.zeros((0, dim)))
@@ -509,6 +517,8 @@ class CoSimulation:
                 f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
             )
         sim.state = new
+        if sim.account is not None and energy is not None:
+            sim.account.add(sim.problem, new, energy)
         self.timings.solve += clock.perf_counter() - tick
         tick = clock.perf_counter()
         soft.last_candidates, soft.last_forces = candidates, forces

@@ -118,16 +118,26 @@ def find_candidates(
         if state.rbound > 0.0:
             if np.linalg.norm(state.position - centre) > radius + state.rbound + reach:
                 continue
-        local = to_local(world, state.position, state.rotation)
+            # only nodes inside the geom's bounding sphere grown by the reach can be near
+            close = np.flatnonzero(
+                np.linalg.norm(world - state.position, axis=1) < state.rbound + reach
+            )
+            if close.size == 0:
+                continue
+        else:
+            close = np.arange(len(world))
+        local = to_local(world[close], state.position, state.rotation)
         distance, normal_local = signed_distance(geom.kind, geom.size, local, geom.hull)
-        near = np.flatnonzero(distance < reach)
-        if near.size == 0:
+        hit = np.flatnonzero(distance < reach)
+        if hit.size == 0:
             continue
-        normal = placement.vectors_to_body(normal_local[near] @ state.rotation.T)
+        near, distance, normal_local = close[hit], distance[hit], normal_local[hit]
+        normal = placement.vectors_to_body(normal_local @ state.rotation.T)
         if dim == 2:
             length = np.linalg.norm(normal, axis=1)
             keep = length >= MIN_IN_PLANE
-            near, normal = near[keep], normal[keep] / length[keep, None]
+            near, distance = near[keep], distance[keep]
+            normal = normal[keep] / length[keep, None]
             if near.size == 0:
                 continue
         velocity = surface_velocity(world[near], state.linear, state.angular, state.position)
@@ -136,7 +146,7 @@ def find_candidates(
             (
                 nodes[near],
                 normal,
-                distance[near],
+                distance,
                 placement.vectors_to_body(velocity),
                 np.full(near.size, mu),
                 np.full(near.size, slot),

@@ -37,6 +37,11 @@ class FingerMotion:
     linear: np.ndarray = field(default_factory=lambda: np.zeros(3))
     angular: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    def update(self, other: FingerMotion) -> None:
+        """Take the pose and velocity of `other` (the grasp's constraint path reads this)."""
+        self.t, self.position, self.rotation = other.t, other.position, other.rotation
+        self.linear, self.angular = other.linear, other.angular
+
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Predicted world position (3,) and rotation (3, 3) at time t [s]."""
         h = t - self.t
