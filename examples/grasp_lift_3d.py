@@ -143,7 +143,7 @@ def run(
         "lift_mm": 1e3 * out["lift"],
         "slip_mm": 1e3 * out["slip"],
         "grip_force_N": out["grip"],
-        "residual_squeeze_mm": 1e3 * (SIZE - width),
+        "residual_squeeze_mm": float(1e3 * (SIZE - width)),
         "max_action_reaction_rel": out["mismatch"],
         "steps": cosim.step_index,
         "wall_s": wall,

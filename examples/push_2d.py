@@ -52,8 +52,17 @@ MATERIALS = {
 PHASES = (0.2, 1.0, 1.0, 0.5, 1.0)
 
 
-def build(material: str, dt: float, nodes: tuple[int, int] = (25, 13)) -> CoSimulation:
-    """The co-simulation: pusher_planar.xml and the block, its base centred at x = 0 on z = 0."""
+def build(
+    material: str,
+    dt: float,
+    nodes: tuple[int, int] = (25, 13),
+    friction: float | None = None,
+) -> CoSimulation:
+    """The co-simulation: pusher_planar.xml and the block, its base centred at x = 0 on z = 0.
+
+    `friction` is the block's own coefficient (the pair takes the larger of it and the
+    geom's, MuJoCo's rule); None leaves the table's 0.5 and the finger's 0.5.
+    """
     if material not in MATERIALS:
         raise ValueError(f"unknown material {material!r}; valid: {sorted(MATERIALS)}")
     mesh = rectangle(WIDTH, HEIGHT, *nodes, diagonal="alternating", origin=(-WIDTH / 2, 0.0))
@@ -64,7 +73,7 @@ def build(material: str, dt: float, nodes: tuple[int, int] = (25, 13)) -> CoSimu
         thickness=THICKNESS,
         name="block",
     )
-    spec = SoftBodySpec(name="block", body=body, placement=Placement.planar())
+    spec = SoftBodySpec(name="block", body=body, placement=Placement.planar(), friction=friction)
     return CoSimulation(MODEL, [spec], dt=dt, contact_options={"rtol": 1e-6}, record=False)
 
 
@@ -95,9 +104,14 @@ def run(
     dt: float = 1e-3,
     depth: float = 5e-3,
     nodes: tuple[int, int] = (25, 13),
+    friction: float | None = None,
 ) -> dict:
-    """Run the push and return the measurements (see the module docstring)."""
-    cosim = build(material, dt, nodes)
+    """Run the push and return the measurements (see the module docstring).
+
+    With the table's friction (0.5) the base slips outwards a little under the push and
+    friction keeps part of that slip, so even an elastic block keeps a small residual
+    (0.05 mm at the defaults); with sticking friction (e.g. friction=3) it keeps none."""
+    cosim = build(material, dt, nodes, friction)
     mesh = cosim.soft("block").spec.body.mesh
     top = np.flatnonzero(np.isclose(mesh.points[:, 1], HEIGHT))
     centre = int(top[np.argmin(np.abs(mesh.points[top, 0]))])
@@ -121,7 +135,7 @@ def run(
     residual = _dent(cosim.soft("block").state.u, centre, corners) - before
     return {
         "material": material,
-        "peak_force_N": peak,
+        "peak_force_N": float(peak),
         "residual_depth_mm": 1e3 * residual,
         "max_action_reaction_rel": mismatch,
         "steps": cosim.step_index,
@@ -136,9 +150,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=sum(PHASES), help="total time [s]")
     parser.add_argument("--dt", type=float, default=1e-3, help="coupling step [s]")
     parser.add_argument("--depth", type=float, default=5e-3, help="push depth [m]")
+    parser.add_argument("--friction", type=float, default=None, help="block friction")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     args = parser.parse_args(argv)
-    result = run(args.material, args.duration, args.dt, args.depth)
+    result = run(args.material, args.duration, args.dt, args.depth, friction=args.friction)
     if args.json:
         print(json.dumps(result))
     else:

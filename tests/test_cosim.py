@@ -182,12 +182,14 @@ def test_fast_finger_does_not_tunnel() -> None:
 
 
 @pytest.mark.parametrize(
-    ("material", "low", "high"), [("elastic", -0.02, 0.02), ("maxwell", 0.5, 3.0)]
+    ("material", "friction", "low", "high"),
+    [("elastic", 3.0, -1e-3, 1e-3), ("elastic", None, -0.1, 0.1), ("maxwell", None, 0.5, 3.0)],
 )
-def test_push_residual(material: str, low: float, high: float) -> None:
-    """Pressed 5 mm and withdrawn: an elastic block springs back, a Maxwell block keeps a
-    dent (its flow time c/E = 1.4 s is comparable to the hold)."""
-    result = push_2d.run(material, duration=0.8, nodes=(13, 7))
+def test_push_residual(material: str, friction: float | None, low: float, high: float) -> None:
+    """Pressed 5 mm and withdrawn: an elastic block with a sticking base springs back exactly
+    (with the table's mu = 0.5 its base slips a little and friction keeps some of it); a
+    Maxwell block keeps a dent (its flow time c/E = 1.4 s is comparable to the hold)."""
+    result = push_2d.run(material, duration=0.8, nodes=(13, 7), friction=friction)
     assert 4.0 < result["peak_force_N"] < 8.0
     assert low < result["residual_depth_mm"] < high
     assert result["max_action_reaction_rel"] <= 1e-9
