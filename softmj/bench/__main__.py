@@ -1,22 +1,31 @@
-"""Benchmarks: `python -m softmj.bench core [--quick] [--json]` (figures, not tests)."""
+"""Benchmarks: `python -m softmj.bench core|effects [--quick] [--json]` (figures, not tests).
+
+core      step cost, MuJoCo flex beside it, what accuracy costs (softmj.bench.core)
+effects   per-step cost of each scene effect; switched-off effects cost nothing
+          (softmj.bench.effects)
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 
+SUITES = ("core", "effects")
+
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="softmj bench", description=__doc__)
-    parser.add_argument("suite", choices=("core",), help="which benchmark to run")
-    parser.add_argument("--quick", action="store_true", help="smaller cases, looser reference")
+    parser = argparse.ArgumentParser(
+        prog="softmj bench", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("suite", choices=SUITES, help="which benchmark to run")
+    parser.add_argument("--quick", action="store_true", help="smaller cases, fewer rounds")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     args = parser.parse_args(argv)
-    from softmj.bench import core
-
-    result = core.run(quick=args.quick)
-    print(core.report(result))
+    suite = importlib.import_module(f"softmj.bench.{args.suite}")
+    result = suite.run(quick=args.quick)
+    print(suite.report(result))
     if args.json:
         print(json.dumps(result))
     return 0
