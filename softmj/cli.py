@@ -97,6 +97,12 @@ def _check(args: argparse.Namespace) -> int:
         f"({spec.solver.integrator})",
         file=sys.stderr,
     )
+    if not record and spec.logging.channels:
+        print(
+            f"no recording, so no logging channel runs; with --rrd: "
+            f"{', '.join(spec.logging.channels)} every {spec.logging.every} steps",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -62,8 +62,7 @@ def make_channels(scene: Scene, measures: list[Measure]) -> list:
         elif name == "energy":
             out.append(ch.ScalarChannel(ch.energy))
         elif name == "measures":
-            if measures:
-                out.append(ch.ScalarChannel(ch.measures_channel(measures)))
+            out.append(ch.ScalarChannel(ch.measures_channel(measures)))
         elif name == "geoms":
             out.append(ch.GeomsChannel())
         elif name == "contacts":

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from softmj.errors import SceneError
 from softmj.recording import readback
 from softmj.recording.rerun_backend import RerunRecorder
 from softmj.runner import execute, run
-from softmj.scene import assemble, build, load_scene
+from softmj.scene import assemble, build, load_scene, parse_scene
 from softmj.scene.channels import quaternions_wxyz, vertex_average
 
 REPO = Path(__file__).resolve().parents[1]
@@ -401,3 +402,81 @@ def test_rotation_matrices_to_quaternions():
         expected = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * a])
         q = quaternions_wxyz(rotation_about(axis, angle)[None])[0]
         assert np.allclose(q, expected) or np.allclose(q, -expected)
+
+
+def test_switched_off_effects_build_the_bare_pipeline(tmp_path):
+    """What `softmj bench effects` times as "switched off" is the bare step, effect for effect."""
+    from softmj.bench.effects import BARE, OFF, core_cases
+
+    cases = core_cases(nodes=4, duration=0.05)
+    bare, off = (parse_scene(cases[n].data, n, tmp_path) for n in (BARE, OFF))
+    assert assemble(off, record=False).lines() == assemble(bare, record=False).lines()
+    assert len(off.bodies[0].materials[0].branches) == 2  # the dashpot is in the file
+    lines = {
+        n: assemble(parse_scene(c.data, n, tmp_path), c.recorded).lines() for n, c in cases.items()
+    }
+    for name, case_lines in lines.items():
+        if name not in (BARE, OFF):
+            assert case_lines != lines[BARE], name  # every other case adds an effect
+
+
+def test_coupled_logs_equal_the_coupling_records(tmp_path):
+    """Geom poses, contact forces and finger forces in the .rrd are the co-simulation's."""
+    spec = load_scene(SCENES / "push_2d.toml").with_overrides(duration=0.04)
+    spec = replace(spec, logging=replace(spec.logging, every=4))
+    scene = build(spec, assemble(spec, record=True))
+    seen: dict[int, dict] = {}
+
+    def observe(s) -> None:
+        if s.step_index % 4:
+            return
+        step = s.last_record.bodies["block"]
+        side = s.cosim.mujoco
+        table = side.id("geom", "table")
+        seen[s.step_index] = {
+            "table": np.linalg.norm(step.contact_forces[step.contact_geoms == table].sum(0)),
+            "count": len(step.contact_points),
+            "tip": side.data.geom_xpos[side.id("geom", "finger_tip")].copy(),
+        }
+
+    rrd = tmp_path / "push.rrd"
+    assert execute(scene, RerunRecorder(rrd), observe=observe)["status"] == "ok"
+    source = readback.load(rrd)
+    steps, table = readback.scalar_series(source, "contacts/block/table/force")
+    _, count = readback.scalar_series(source, "contacts/block/count")
+    assert steps.tolist() == list(range(0, 41, 4))
+    for k, (force, n) in enumerate(zip(table[1:], count[1:], strict=True), start=1):
+        assert force == seen[4 * k]["table"] and n == seen[4 * k]["count"]
+    assert table[-1] > 0.5 * 9.81 * 1100 * 0.06 * 0.03 * 0.02  # the table carries the block
+    _, tip = readback.component_rows(source, "world/mujoco/finger_tip", "Transform3D:translation")
+    np.testing.assert_allclose(tip[-1][0], seen[40]["tip"], rtol=1e-6)
+    _, points = readback.component_rows(source, "world/contacts/block/points", "Points3D:positions")
+    assert len(points[-1]) == seen[40]["count"]
+    steps, finger = readback.scalar_series(source, "fingers/finger/force")
+    assert finger.tolist() == [0.0] * len(steps)  # the finger has not reached the block yet
+
+
+def test_a_grasp_is_recorded_with_its_multipliers(tmp_path):
+    """The grasp scene, coarse and quick: after the grasp event the pads hold nodes and the
+    logged grasp force is the multipliers' net force."""
+    data = tomllib.loads((SCENES / "grasp_lift_3d.toml").read_text())
+    data["bodies"][0]["mesh"]["counts"] = [3, 3, 3]
+    durations = {"settle": 0.02, "descend": 0.1, "squeeze": 0.1, "lift": 0.05}
+    data["scenario"] = [
+        dict(p, duration=durations[p["name"]]) for p in data["scenario"] if p["name"] in durations
+    ]
+    data["measures"] = []
+    data["logging"]["every"] = 5
+    spec = parse_scene(data, "grasp.toml", SCENES)
+    assert spec.solver.duration == pytest.approx(0.27)
+    scene = build(spec, assemble(spec, record=True))
+    rrd = tmp_path / "grasp.rrd"
+    assert execute(scene, RerunRecorder(rrd))["status"] == "ok"
+    step = scene.last_record.bodies["cube"]
+    assert len(step.grasp_points) > 0
+    steps, nodes = readback.scalar_series(rrd, "grasp/cube/nodes")
+    _, force = readback.scalar_series(rrd, "grasp/cube/force")
+    assert nodes[steps < 220].max() == 0 and nodes[-1] == len(step.grasp_points)
+    assert force[-1] == np.linalg.norm(step.grasp_forces.sum(axis=0)) > 0
+    _, points = readback.component_rows(rrd, "world/grasp/cube/points", "Points3D:positions")
+    np.testing.assert_allclose(points[-1], step.grasp_points, atol=1e-7)

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 from softmj.core.body import Body
 from softmj.core.outputs import von_mises
 from softmj.recording.base import GeomShape, Recorder
+from softmj.scene.effects import Contact
 
 if TYPE_CHECKING:
     from softmj.scene.build import Scene
@@ -289,8 +290,8 @@ def fingers(scene: Scene) -> dict[str, float]:
     record = scene.last_record
     applied = np.zeros((model.nbody, 3))
     touched = set()
-    for contact in scene.pipeline.effects:
-        for geom in getattr(contact, "geoms", ()):
+    for contact in scene.pipeline.of(Contact):
+        for geom in contact.geoms:
             touched.add(int(model.geom_bodyid[scene.cosim.mujoco.id("geom", geom)]))
     if record is not None:
         for step in record.bodies.values():

@@ -193,7 +193,7 @@ def parse_scene(data: dict, source: str, base: Path) -> SceneSpec:
     """Validate parsed TOML `data`; relative mesh files are found from folder `base`."""
     top = Table(data, "", source)
     name = top.get("name", string, Path(source).stem)
-    description = top.get("description", lambda v: str(string(v)), "")
+    description = top.get("description", string, "")
     scenario = read_scenario(top)
     solver = _read_solver(top.table("solver", required=True), scenario)
     effects = _read_effects(top.table("effects"))
@@ -211,7 +211,9 @@ def parse_scene(data: dict, source: str, base: Path) -> SceneSpec:
     if world is not None and mujoco is not None:
         raise top.error("world", "a scene with [mujoco] takes gravity from the MuJoCo model")
     grasps = any("grasp" in phase for phase in scenario or ())
-    logging = _read_logging(top.table("logging"), effects, mujoco is not None, grasps)
+    logging = _read_logging(
+        top.table("logging"), effects, mujoco is not None, grasps, bool(measures)
+    )
     top.finish()
     spec = SceneSpec(
         name=name,
@@ -302,9 +304,9 @@ def _read_measure(table: Table, bodies: dict[str, BodySpec]) -> MeasureSpec:
 
 
 def _read_logging(
-    table: Table | None, effects: EffectsSpec, coupled: bool, grasps: bool
+    table: Table | None, effects: EffectsSpec, coupled: bool, grasps: bool, measures: bool
 ) -> LoggingSpec:
-    defaults = ["mesh", "deformation", "constraints", "measures"]
+    defaults = ["mesh", "deformation", "constraints"] + (["measures"] if measures else [])
     if effects.energy:
         defaults.append("energy")
     if coupled:
@@ -318,7 +320,10 @@ def _read_logging(
     channels = table.get("channels", array(one_of(*CHANNELS)), defaults)
     if len(set(channels)) != len(channels):
         raise table.error("channels", "lists a channel twice")
+    channels = [c for c in CHANNELS if c in channels]  # canonical order: meshes first
     for channel in channels:
+        if channel == "measures" and not measures:
+            raise table.error("channels", "channel 'measures' needs [[measures]]")
         if channel == "energy" and not effects.energy:
             raise table.error("channels", "channel 'energy' needs effects.energy = true")
         if channel in MUJOCO_CHANNELS and not coupled:
@@ -327,6 +332,10 @@ def _read_logging(
             raise table.error("channels", "channel 'contacts' needs effects.contact = true")
         if channel == "grasp" and not effects.grasp:
             raise table.error("channels", "channel 'grasp' needs effects.grasp = true")
+        if channel in ("contacts", "grasp") and "mesh" not in channels:
+            raise table.error(
+                "channels", f"channel {channel!r} is drawn on the soft meshes: add 'mesh'"
+            )
     every = table.get("every", bounded(integer, 1), 10)
     path = table.get("path", string, None)
     stress_range = table.get("stress_range", array(bounded(number, 0.0), length=2), None)
