@@ -592,12 +592,16 @@ class StaticObstacle:
         position = self.position + self.linear_velocity * t
         return position, _rotation_matrix(self.angular_velocity * t) @ self.rotation
 
-    def query(self, points: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Signed distance [m] (n,), world normal (n, 3) and surface velocity [m/s] (n, 3)."""
+    def query(
+        self, points: np.ndarray, t: float, exact_below: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distance [m] (n,), world normal (n, 3) and surface velocity [m/s] (n, 3) of
+        world points (n, 3) at time t [s]; a convex hull's distances at or above
+        `exact_below` [m] are lower bounds (see `convex_hull_distance`)."""
         position, rotation = self.pose(t)
         local = to_local(points, position, rotation)
         if self.hull is not None:
-            distance, normal = convex_hull_distance(self.hull, local)
+            distance, normal = convex_hull_distance(self.hull, local, exact_below)
         else:
             distance, normal = signed_distance(self.kind, self.size, local)
         velocity = surface_velocity(points, self.linear_velocity, self.angular_velocity, position)
@@ -653,7 +657,7 @@ class ObstacleContact:
         world[:, self.axes] = positions
         parts = []
         for index, obstacle in enumerate(self.obstacles):
-            distance, normal, velocity = obstacle.query(world, t)
+            distance, normal, velocity = obstacle.query(world, t, self.margin)
             near = candidates(distance, self.margin)
             normal = normal[near][:, self.axes]
             length = np.linalg.norm(normal, axis=1)

@@ -261,7 +261,10 @@ def _closest_on_triangles(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 
 def convex_hull_distance(
-    vertices: np.ndarray | Hull, points: np.ndarray, chunk: int = 256
+    vertices: np.ndarray | Hull,
+    points: np.ndarray,
+    exact_below: float = np.inf,
+    chunk: int = 256,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact signed distance to the convex hull of vertices.
 
@@ -274,6 +277,9 @@ def convex_hull_distance(
     Args:
         vertices: mesh vertices in the shape's frame [m], shape (k, 3), or a prebuilt `Hull`.
         points: query points in the same frame [m], shape (n, 3).
+        exact_below: points whose max-plane lower bound is already >= this [m] keep that
+            bound (and the facet normal) instead of the exact projection: a contact search
+            passes its margin, since such points cannot be candidates.
     """
     hull = vertices if isinstance(vertices, Hull) else Hull.of(vertices)
     points = _points(points)
@@ -281,7 +287,7 @@ def convex_hull_distance(
     face = np.argmax(plane_values, axis=1)
     distance = plane_values[np.arange(len(points)), face]
     normal = hull.planes[face, :3].copy()
-    outside = np.flatnonzero(distance > 0.0)
+    outside = np.flatnonzero((distance > 0.0) & (distance < exact_below))
     for start in range(0, outside.size, chunk):
         index = outside[start : start + chunk]
         p = points[index]
