@@ -480,3 +480,17 @@ def test_a_grasp_is_recorded_with_its_multipliers(tmp_path):
     assert force[-1] == np.linalg.norm(step.grasp_forces.sum(axis=0)) > 0
     _, points = readback.component_rows(rrd, "world/grasp/cube/points", "Points3D:positions")
     np.testing.assert_allclose(points[-1], step.grasp_points, atol=1e-7)
+
+
+def test_a_coupled_scene_keeps_an_energy_account(tmp_path):
+    text = (
+        (SCENES / "push_2d.toml")
+        .read_text()
+        .replace("gravity = true", "gravity = true\nenergy = true")
+    )
+    spec = load_scene(write(tmp_path, text)).with_overrides(duration=0.05)
+    assert "energy         block: exact energy account" in assemble(spec, False).lines()
+    summary = run(spec, progress=False)
+    totals = summary["energy"]["block"]
+    assert totals["work_gravity"] > 0 and totals["work_contacts"] < 0  # the table holds it up
+    assert abs(totals["balance"]) <= 1e-9 * totals["work_gravity"]

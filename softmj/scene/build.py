@@ -179,6 +179,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
                 gravity=pipeline.has(Gravity, name),
                 inertia=pipeline.of(Inertia, name)[0].dynamic,
                 alpha=spec.solver.alpha,
+                energy=pipeline.has(Energy, name),
             )
         )
     try:

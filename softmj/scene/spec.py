@@ -385,5 +385,3 @@ def _cross_checks(spec: SceneSpec, top: Table) -> None:
             "solver.integrator",
             f"the co-simulation needs one of {list(COUPLED_INTEGRATORS)}, got {integrator!r}",
         )
-    if spec.effects.energy:
-        raise top.error("effects.energy", "the co-simulation keeps no energy account")
