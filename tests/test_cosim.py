@@ -526,3 +526,44 @@ def test_energy_account_closes_with_contacts() -> None:
     totals = account.totals()
     assert totals["work_contacts"] != 0.0
     assert account.balance_error() <= 1e-9
+
+
+def test_mesh_geom_is_touched_through_its_convex_hull() -> None:
+    """A mesh cube and a box of the same size and pose give the same contact candidates."""
+    from softmj.coupling.detect import find_candidates
+
+    verts = " ".join(f"{x} {y} {z}" for x in (-1, 1) for y in (-1, 1) for z in (-1, 1))
+    xml = f"""<mujoco><asset><mesh name="cube" vertex="{verts}" scale="0.01 0.01 0.01"/></asset>
+      <worldbody>
+        <geom name="as_box" type="box" size="0.01 0.01 0.01" pos="0 0 0.0105"
+              euler="0 0 0.4"/>
+        <geom name="as_mesh" type="mesh" mesh="cube" pos="0 0 0.0105" euler="0 0 0.4"/>
+      </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    body = Body(
+        mesh=box((0.03, 0.03, 0.01), (7, 7, 3), origin=(-0.015, -0.015, -0.01)),
+        material=Elastic(1e4, 0.3),
+        density=1e3,
+    )
+    cosim = CoSimulation(model, [SoftBodySpec(name="slab", body=body, gravity=False)])
+    soft = cosim.soft("slab")
+    found = {}
+    for info in soft.geoms:
+        found[info.kind] = find_candidates(
+            soft.placement,
+            soft.positions(),
+            np.zeros_like(soft.positions()),
+            soft.boundary,
+            [info],
+            [cosim.geom_state(info)],
+            margin=1e-3,
+            dt=1e-3,
+        )
+    assert set(found) == {"box", "convex"}
+    a, b = found["box"], found["convex"]
+    assert a.size > 10
+    np.testing.assert_array_equal(a.nodes, b.nodes)
+    # MuJoCo stores mesh vertices in single precision
+    np.testing.assert_allclose(a.gap, b.gap, atol=1e-9)
+    np.testing.assert_allclose(a.normal, b.normal, atol=1e-6)
+    assert a.gap.min() == pytest.approx(5e-4, abs=1e-12)  # top face 0.5 mm under the cube

@@ -370,7 +370,7 @@ class CoSimulation:
             on = np.isin(c.obstacle, slots) & (np.abs(soft.last_forces).sum(axis=1) > 0)
             pushed = c.nodes[on]
         info = next((i for i in soft.geoms if i.id == g), None) or self.mujoco.geom(g)
-        state = self._geom_state(info)
+        state = self.geom_state(info)
         found = find_candidates(
             soft.placement,
             soft.positions(),
@@ -416,7 +416,8 @@ class CoSimulation:
 
     # Stepping --------------------------------------------------------------------------------
 
-    def _geom_state(self, info: GeomInfo) -> GeomState:
+    def geom_state(self, info: GeomInfo) -> GeomState:
+        """Pose, velocity and bounding radius of a geom now (world frame)."""
         position, rotation = self.mujoco.geom_pose(info.id)
         angular, linear = self.mujoco.geom_velocity(info.id)
         rbound = float(self.mujoco.model.geom_rbound[info.id]) if info.kind != "plane" else 0.0
@@ -431,7 +432,7 @@ class CoSimulation:
         for soft in self.bodies.values():
             for info in soft.geoms:
                 if info.id not in states:
-                    states[info.id] = self._geom_state(info)
+                    states[info.id] = self.geom_state(info)
             for grasp in soft.grasps.values():
                 grasp.motion.update(self._motion(grasp.body))
         xipos = side.data.xipos.copy()
