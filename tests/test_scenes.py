@@ -18,6 +18,7 @@ from softmj.recording.rerun_backend import RerunRecorder
 from softmj.runner import execute, run
 from softmj.scene import assemble, build, load_scene, parse_scene
 from softmj.scene.channels import quaternions_wxyz, vertex_average
+from softmj.scene.effects import Friction
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "examples" / "scenes"
@@ -494,3 +495,17 @@ def test_a_coupled_scene_keeps_an_energy_account(tmp_path):
     totals = summary["energy"]["block"]
     assert totals["work_gravity"] > 0 and totals["work_contacts"] < 0  # the table holds it up
     assert abs(totals["balance"]) <= 1e-9 * totals["work_gravity"]
+
+
+def test_friction_switched_off_makes_every_touched_geom_frictionless(tmp_path):
+    text = (SCENES / "push_2d.toml").read_text()
+    text = text.replace(
+        'geoms = ["finger_tip", "table"]', 'geoms = ["finger_tip", "table"]\nfriction = 0.9'
+    )
+    for friction, expected in (("true", {0.9}), ("false", {0.0})):
+        spec = load_scene(write(tmp_path, text.replace("gravity = true", f"friction = {friction}")))
+        scene = build(spec, assemble(spec, record=False))
+        soft = scene.cosim.bodies["block"]
+        pair = {max(info.friction, soft.spec.friction or 0.0) for info in soft.geoms}
+        assert pair == expected
+        assert scene.pipeline.has(Friction, "block") == (friction == "true")

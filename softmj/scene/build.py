@@ -174,7 +174,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
                 body=_body(body_spec, pipeline, spec.source),
                 placement=body_spec.placement,
                 geoms=list(contact[0].geoms) if contact else [],
-                friction=None if touch is None else touch.friction,
+                friction=touch.friction if touch and pipeline.has(Friction, name) else None,
                 margin=DEFAULT_MARGIN if touch is None or touch.margin is None else touch.margin,
                 gravity=pipeline.has(Gravity, name),
                 inertia=pipeline.of(Inertia, name)[0].dynamic,
