@@ -5,7 +5,7 @@ A `CoSimulation` steps soft bodies (`SoftBodySpec`: a core Body posed in the wor
 targets, grasp/release events) on it. See softmj.coupling.cosim for the coupling step.
 """
 
-from softmj.coupling.cosim import CoSimulation, SoftBody, SoftBodySpec
+from softmj.coupling.cosim import CoSimulation
 from softmj.coupling.placement import Placement, rotation_about
 from softmj.coupling.record import (
     BodyStep,
@@ -24,6 +24,7 @@ from softmj.coupling.scenario import (
     ScenarioRunner,
     weight,
 )
+from softmj.coupling.soft_body import SoftBody, SoftBodySpec
 
 __all__ = [
     "INTERPOLATIONS",

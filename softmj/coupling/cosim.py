@@ -23,182 +23,25 @@ from __future__ import annotations
 import math
 import time as clock
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from softmj.core.body import Body
 from softmj.core.contact import ContactSet, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
-from softmj.core.problem import DEFAULT_ALPHA, State
-from softmj.core.simulation import Simulation
-from softmj.coupling.detect import Candidates, GeomState, find_candidates
+from softmj.coupling.detect import GeomState, find_candidates
+from softmj.coupling.exchange import body_step
 from softmj.coupling.grasp import FingerMotion, Grasp, anchor
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, lookup, names
-from softmj.coupling.placement import Placement
-from softmj.coupling.record import BodyStep, Exchange, StepRecord, Timings
+from softmj.coupling.record import BodyStep, StepRecord, Timings
+from softmj.coupling.soft_body import DEFAULT_MARGIN, SoftBody, SoftBodySpec
 from softmj.errors import CouplingError, DivergenceError
 
-#: Default contact detection margin [m] (grown with the relative speed, see detect.py).
-DEFAULT_MARGIN = 2e-3
+__all__ = ["DEFAULT_GRASP_MARGIN", "DEFAULT_MARGIN", "CoSimulation", "SoftBody", "SoftBodySpec"]
+
 #: Default distance [m] within which a node counts as touching a pad at a grasp event.
 DEFAULT_GRASP_MARGIN = 1e-3
-#: A displacement larger than this many body sizes counts as divergence.
-RUNAWAY_SIZES = 1e3
-
-
-@dataclass(frozen=True, kw_only=True)
-class SoftBodySpec:
-    """A soft body to co-simulate.
-
-    Attributes:
-        name: unique name (messages, records).
-        body: the softmj Body (2D bodies: the world x-z plane, see Placement).
-        placement: pose of the body's rest frame in the world; identity if None.
-        contype, conaffinity: MuJoCo contact bits of the soft body (geoms it may touch follow
-            MuJoCo's filter); ignored when `geoms` is given.
-        geoms: explicit geom names to touch (overrides the bits).
-        friction: the body's friction coefficient (pair: max with the geom's, as MuJoCo);
-            None uses the geom's.
-        margin: contact detection margin [m].
-        gravity: apply the MuJoCo model's gravity to the body.
-        inertia: False for a quasi-static body.
-        alpha: Baumgarte constant [1/s] of the constraints.
-        energy: keep the core's exact energy account (contacts' work included) in
-            `soft.sim.account`.
-    """
-
-    name: str
-    body: Body
-    placement: Placement | None = None
-    contype: int = 1
-    conaffinity: int = 1
-    geoms: Sequence[str] | None = None
-    friction: float | None = None
-    margin: float = DEFAULT_MARGIN
-    gravity: bool = True
-    inertia: bool = True
-    alpha: float = DEFAULT_ALPHA
-    energy: bool = False
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.body, Body):
-            raise CouplingError(f"soft body {self.name!r}: body must be a Body, got {self.body!r}")
-        placement = self.placement or Placement(dim=self.body.dim)
-        if placement.dim != self.body.dim:
-            raise CouplingError(
-                f"soft body {self.name!r} is {self.body.dim}D but its placement is {placement.dim}D"
-            )
-        object.__setattr__(self, "placement", placement)
-        if not (math.isfinite(self.margin) and self.margin > 0):
-            raise CouplingError(f"soft body {self.name!r} margin must be > 0 m, got {self.margin}")
-        if self.friction is not None and not (math.isfinite(self.friction) and self.friction >= 0):
-            raise CouplingError(
-                f"soft body {self.name!r} friction must be >= 0, got {self.friction}"
-            )
-
-
-class SoftBody:
-    """A soft body inside a co-simulation: its spec, core Simulation, geoms and grasps.
-
-    Constraints and loads go through the core Simulation (`fix`, `prescribe`, `add_load`,
-    `release` are forwarded to it).
-    """
-
-    def __init__(
-        self,
-        spec: SoftBodySpec,
-        side: MujocoSide,
-        dt: float,
-        integrator: Implicit,
-        solver: ContactSolver,
-    ) -> None:
-        self.spec, self.name = spec, spec.name
-        self.placement: Placement = spec.placement  # type: ignore[assignment]
-        gravity = self.placement.gravity(side.model.opt.gravity) if spec.gravity else None
-        self.sim = Simulation(
-            spec.body,
-            dt=dt,
-            integrator=integrator,
-            gravity=gravity,
-            inertia=spec.inertia,
-            alpha=spec.alpha,
-            energy=spec.energy,
-        )
-        self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
-        self.boundary = spec.body.mesh.boundary_nodes()
-        self.solver = solver
-        self.grasps: dict[int, Grasp] = {}  # by pad geom id
-        self.last_candidates = Candidates.empty(spec.body.dim)
-        self.last_forces = np.zeros((0, spec.body.dim))
-        self._runaway = RUNAWAY_SIZES * float(np.ptp(spec.body.mesh.points, axis=0).max())
-
-    def fix(self, *args, **kwargs) -> None:
-        self.sim.fix(*args, **kwargs)
-
-    def prescribe(self, *args, **kwargs) -> None:
-        self.sim.prescribe(*args, **kwargs)
-
-    def add_load(self, *args, **kwargs) -> None:
-        self.sim.add_load(*args, **kwargs)
-
-    def release(self, name: str) -> None:
-        self.sim.release(name)
-
-    @property
-    def state(self) -> State:
-        return self.sim.state
-
-    @property
-    def dim(self) -> int:
-        return self.spec.body.dim
-
-    def positions(self) -> np.ndarray:
-        """Current node positions in the core frame [m], shape (n_nodes, dim)."""
-        return self.state.positions(self.spec.body)
-
-    def world_positions(self) -> np.ndarray:
-        """Current node positions in the world [m], shape (n_nodes, 3)."""
-        return self.placement.to_world(self.positions())
-
-    def held_nodes(self) -> np.ndarray:
-        if not self.grasps:
-            return np.zeros(0, np.int64)
-        return np.concatenate([g.nodes for g in self.grasps.values()])
-
-    def check(self, state: State) -> None:
-        """DivergenceError naming the body and the step if the state is not finite or runs away."""
-        for quantity in ("u", "v", "zeta"):
-            if not math.isfinite(float(getattr(state, quantity).sum())):
-                self._diverged(state, quantity, "is not finite")
-        if state.u.size and np.abs(state.u).max() > self._runaway:
-            self._diverged(state, "u", f"exceeds {self._runaway:.3g} m")
-
-    def check_free(self, context: StepContext) -> None:
-        """DivergenceError if the step's free velocity is already not finite or runs away
-        (checked before the contact solve, which would overflow on it)."""
-        w = context.w_free
-        fake = context.state.evolve(t=context.t0 + context.dt, step=context.state.step + 1)
-        if not math.isfinite(float(w.sum())):
-            self._diverged(fake, "free velocity w", "is not finite")
-        if w.size and context.dt * np.abs(w).max() > self._runaway:
-            self._diverged(fake, "free velocity w", f"moves more than {self._runaway:.3g} m")
-
-    def _diverged(self, state: State, quantity: str, what: str) -> None:
-        raise DivergenceError(
-            f"soft body {self.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
-            f"{quantity} {what}; nothing was sent to MuJoCo"
-        )
-
-
-@dataclass
-class _Pending:
-    """Forces of one soft body on MuJoCo bodies in the current step (world frame)."""
-
-    wrenches: np.ndarray  # (nbody, 6) on the MuJoCo bodies
-    exchanges: list[Exchange] = field(default_factory=list)
 
 
 class CoSimulation:
@@ -208,7 +51,9 @@ class CoSimulation:
         model: an MjModel or a path to an MJCF file.
         bodies: the soft bodies.
         dt: coupling (soft) step [s].
-        substeps: MuJoCo steps per coupling step; the model's timestep is set to dt / substeps.
+        substeps: MuJoCo steps per coupling step; the model's timestep is set to dt / substeps
+            (the model is changed in place: that timestep, and MuJoCo's auto-reset disabled so
+            a divergence is reported instead of silently reset).
         integrator: "implicit" (backward Euler), "trapezoid" or an `Implicit` instance.
         keyframe: keyframe to start from; "home" is used if the model has one, None resets.
         contact_options: keyword arguments of each body's softmj.core.contact.ContactSolver
@@ -523,66 +368,8 @@ class CoSimulation:
         self.timings.solve += clock.perf_counter() - tick
         tick = clock.perf_counter()
         soft.last_candidates, soft.last_forces = candidates, forces
-        body_step = self._exchange(soft, candidates, forces, nodal, xipos)
+        step = body_step(soft, candidates, forces, nodal, xipos, self.record_state)
         self.timings.exchange += clock.perf_counter() - tick
-        return body_step
-
-    def _exchange(
-        self,
-        soft: SoftBody,
-        candidates: Candidates,
-        forces: np.ndarray,
-        nodal: np.ndarray,
-        xipos: np.ndarray,
-    ) -> BodyStep:
-        """World forces on the soft body per MuJoCo body, and the opposite wrenches."""
-        placement, state = soft.placement, soft.state
-        world_nodes = soft.world_positions()
-        geom_ids = np.array([info.id for info in soft.geoms], dtype=np.int64)
-        geom_bodies = np.array([info.body for info in soft.geoms], dtype=np.int64)
-        active = np.flatnonzero(np.any(forces != 0.0, axis=1)) if forces.size else np.zeros(0, int)
-        contact_points = world_nodes[candidates.nodes[active]]
-        contact_forces = placement.vectors_to_world(forces[active])
-        contact_geoms = geom_ids[candidates.obstacle[active]]
-        contact_bodies = geom_bodies[candidates.obstacle[active]]
-        grasp_points, grasp_forces, grasp_geoms, grasp_bodies = [], [], [], []
-        for grasp in soft.grasps.values():
-            multipliers = state.multipliers.get(grasp.name)
-            if multipliers is None:
-                continue
-            grasp_points.append(world_nodes[grasp.nodes])
-            grasp_forces.append(placement.vectors_to_world(multipliers.reshape(-1, soft.dim)))
-            grasp_geoms.append(np.full(grasp.nodes.size, grasp.geom))
-            grasp_bodies.append(np.full(grasp.nodes.size, grasp.body))
-        step = BodyStep(
-            contact_points=contact_points,
-            contact_forces=contact_forces,
-            contact_geoms=contact_geoms,
-            contact_nodes=candidates.nodes[active],
-            contact_bodies=contact_bodies,
-            grasp_points=_stack(grasp_points, (0, 3)),
-            grasp_forces=_stack(grasp_forces, (0, 3)),
-            grasp_geoms=_stack(grasp_geoms, (0,), np.int64),
-            grasp_bodies=_stack(grasp_bodies, (0,), np.int64),
-            u=state.u.copy() if self.record_state else None,
-            contact_total=placement.vectors_to_world(nodal.reshape(-1, soft.dim)).sum(axis=0),
-        )
-        points = np.concatenate([contact_points, step.grasp_points])
-        on_soft = np.concatenate([contact_forces, step.grasp_forces])
-        owners = np.concatenate([contact_bodies, step.grasp_bodies])
-        for b in np.unique(owners).tolist():
-            mine = owners == b
-            f = on_soft[mine]
-            arms = points[mine] - xipos[b]
-            force, torque = f.sum(axis=0), np.cross(arms, f).sum(axis=0)
-            step.exchanges.append(
-                Exchange(
-                    body=int(b),
-                    force_on_soft=force,
-                    torque_on_soft=torque,
-                    applied=np.concatenate([-force, -torque]),
-                )
-            )
         return step
 
     def run(self, until: float, observe: Callable[[CoSimulation], None] | None = None) -> None:
@@ -592,7 +379,3 @@ class CoSimulation:
             self.step()
             if observe is not None:
                 observe(self)
-
-
-def _stack(parts: list[np.ndarray], empty: tuple[int, ...], dtype: type = float) -> np.ndarray:
-    return np.concatenate(parts) if parts else np.zeros(empty, dtype)

@@ -1,0 +1,176 @@
+"""A soft body inside a co-simulation: what the user specifies and what the coupling keeps.
+
+`SoftBodySpec` says which core Body, where it sits in the world (`Placement`), which MuJoCo
+geoms it may touch (MuJoCo's contype/conaffinity filter, or an explicit list), its friction
+and detection margin. `SoftBody` holds the core `Simulation` that advances it (constraints and
+loads go through it), the geoms it touches, its boundary nodes, its contact solver (warm
+started) and its active grasps, and checks every new state for divergence.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from softmj.core.body import Body
+from softmj.core.contact import ContactSolver
+from softmj.core.integrators.implicit import Implicit, StepContext
+from softmj.core.problem import DEFAULT_ALPHA, State
+from softmj.core.simulation import Simulation
+from softmj.coupling.detect import Candidates
+from softmj.coupling.grasp import Grasp
+from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
+from softmj.coupling.placement import Placement
+from softmj.errors import CouplingError, DivergenceError
+
+#: Default contact detection margin [m] (grown with the relative speed, see detect.py).
+DEFAULT_MARGIN = 2e-3
+#: A displacement larger than this many body sizes counts as divergence.
+RUNAWAY_SIZES = 1e3
+
+
+@dataclass(frozen=True, kw_only=True)
+class SoftBodySpec:
+    """A soft body to co-simulate.
+
+    Attributes:
+        name: unique name (messages, records).
+        body: the softmj Body (2D bodies: the world x-z plane, see Placement).
+        placement: pose of the body's rest frame in the world; identity if None.
+        contype, conaffinity: MuJoCo contact bits of the soft body (geoms it may touch follow
+            MuJoCo's filter); ignored when `geoms` is given.
+        geoms: explicit geom names to touch (overrides the bits).
+        friction: the body's friction coefficient (pair: max with the geom's, as MuJoCo);
+            None uses the geom's.
+        margin: contact detection margin [m].
+        gravity: apply the MuJoCo model's gravity to the body.
+        inertia: False for a quasi-static body.
+        alpha: Baumgarte constant [1/s] of the constraints.
+        energy: keep the core's exact energy account (contacts' work included) in
+            `soft.sim.account`.
+    """
+
+    name: str
+    body: Body
+    placement: Placement | None = None
+    contype: int = 1
+    conaffinity: int = 1
+    geoms: Sequence[str] | None = None
+    friction: float | None = None
+    margin: float = DEFAULT_MARGIN
+    gravity: bool = True
+    inertia: bool = True
+    alpha: float = DEFAULT_ALPHA
+    energy: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.body, Body):
+            raise CouplingError(f"soft body {self.name!r}: body must be a Body, got {self.body!r}")
+        placement = self.placement or Placement(dim=self.body.dim)
+        if placement.dim != self.body.dim:
+            raise CouplingError(
+                f"soft body {self.name!r} is {self.body.dim}D but its placement is {placement.dim}D"
+            )
+        object.__setattr__(self, "placement", placement)
+        if not (math.isfinite(self.margin) and self.margin > 0):
+            raise CouplingError(f"soft body {self.name!r} margin must be > 0 m, got {self.margin}")
+        if self.friction is not None and not (math.isfinite(self.friction) and self.friction >= 0):
+            raise CouplingError(
+                f"soft body {self.name!r} friction must be >= 0, got {self.friction}"
+            )
+
+
+class SoftBody:
+    """A soft body inside a co-simulation: its spec, core Simulation, geoms and grasps.
+
+    Constraints and loads go through the core Simulation (`fix`, `prescribe`, `add_load`,
+    `release` are forwarded to it).
+    """
+
+    def __init__(
+        self,
+        spec: SoftBodySpec,
+        side: MujocoSide,
+        dt: float,
+        integrator: Implicit,
+        solver: ContactSolver,
+    ) -> None:
+        self.spec, self.name = spec, spec.name
+        self.placement: Placement = spec.placement  # type: ignore[assignment]
+        gravity = self.placement.gravity(side.model.opt.gravity) if spec.gravity else None
+        self.sim = Simulation(
+            spec.body,
+            dt=dt,
+            integrator=integrator,
+            gravity=gravity,
+            inertia=spec.inertia,
+            alpha=spec.alpha,
+            energy=spec.energy,
+        )
+        self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
+        self.boundary = spec.body.mesh.boundary_nodes()
+        self.solver = solver
+        self.grasps: dict[int, Grasp] = {}  # by pad geom id
+        self.last_candidates = Candidates.empty(spec.body.dim)
+        self.last_forces = np.zeros((0, spec.body.dim))
+        self._runaway = RUNAWAY_SIZES * float(np.ptp(spec.body.mesh.points, axis=0).max())
+
+    def fix(self, *args, **kwargs) -> None:
+        self.sim.fix(*args, **kwargs)
+
+    def prescribe(self, *args, **kwargs) -> None:
+        self.sim.prescribe(*args, **kwargs)
+
+    def add_load(self, *args, **kwargs) -> None:
+        self.sim.add_load(*args, **kwargs)
+
+    def release(self, name: str) -> None:
+        self.sim.release(name)
+
+    @property
+    def state(self) -> State:
+        return self.sim.state
+
+    @property
+    def dim(self) -> int:
+        return self.spec.body.dim
+
+    def positions(self) -> np.ndarray:
+        """Current node positions in the core frame [m], shape (n_nodes, dim)."""
+        return self.state.positions(self.spec.body)
+
+    def world_positions(self) -> np.ndarray:
+        """Current node positions in the world [m], shape (n_nodes, 3)."""
+        return self.placement.to_world(self.positions())
+
+    def held_nodes(self) -> np.ndarray:
+        if not self.grasps:
+            return np.zeros(0, np.int64)
+        return np.concatenate([g.nodes for g in self.grasps.values()])
+
+    def check(self, state: State) -> None:
+        """DivergenceError naming the body and the step if the state is not finite or runs away."""
+        for quantity in ("u", "v", "zeta"):
+            if not math.isfinite(float(getattr(state, quantity).sum())):
+                self._diverged(state, quantity, "is not finite")
+        if state.u.size and np.abs(state.u).max() > self._runaway:
+            self._diverged(state, "u", f"exceeds {self._runaway:.3g} m")
+
+    def check_free(self, context: StepContext) -> None:
+        """DivergenceError if the step's free velocity is already not finite or runs away
+        (checked before the contact solve, which would overflow on it)."""
+        w = context.w_free
+        fake = context.state.evolve(t=context.t0 + context.dt, step=context.state.step + 1)
+        if not math.isfinite(float(w.sum())):
+            self._diverged(fake, "free velocity w", "is not finite")
+        if w.size and context.dt * np.abs(w).max() > self._runaway:
+            self._diverged(fake, "free velocity w", f"moves more than {self._runaway:.3g} m")
+
+    def _diverged(self, state: State, quantity: str, what: str) -> None:
+        raise DivergenceError(
+            f"soft body {self.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
+            f"{quantity} {what}; nothing was sent to MuJoCo"
+        )
