@@ -241,10 +241,11 @@ def _unique(top: Table, key: str, names: list[str]) -> None:
 def _read_solver(table: Table, scenario: list[dict] | None) -> SolverSpec:
     integrator = table.get("integrator", one_of(*INTEGRATORS), "implicit")
     dt = table.get("dt", positive)
-    if scenario is not None and "duration" not in table:
+    duration = table.get("duration", positive, None)
+    if duration is None:
+        if scenario is None:
+            raise table.error("duration", "is required (or a [[scenario]] whose length it is)")
         duration = float(sum(phase["duration"] for phase in scenario))
-    else:
-        duration = table.get("duration", positive)
     if duration < dt:
         raise table.error("duration", f"must be at least one step (dt = {dt}), got {duration}")
     alpha = table.get("alpha", positive, DEFAULT_ALPHA)
