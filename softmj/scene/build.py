@@ -159,8 +159,7 @@ def build(spec: SceneSpec, pipeline: Pipeline) -> Scene:
 
 
 def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
-    from softmj.coupling.cosim import DEFAULT_MARGIN, CoSimulation, SoftBodySpec
-    from softmj.coupling.scenario import ScenarioRunner
+    from softmj.coupling import CoSimulation, ScenarioRunner, SoftBodySpec
 
     assert spec.mujoco is not None
     soft_specs = []
@@ -168,6 +167,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
         name = body_spec.name
         contact = pipeline.of(Contact, name)
         touch = next((c for c in spec.mujoco.contacts if c.body == name), None)
+        margin = {} if touch is None or touch.margin is None else {"margin": touch.margin}
         soft_specs.append(
             SoftBodySpec(
                 name=name,
@@ -175,7 +175,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
                 placement=body_spec.placement,
                 geoms=list(contact[0].geoms) if contact else [],
                 friction=touch.friction if touch and pipeline.has(Friction, name) else None,
-                margin=DEFAULT_MARGIN if touch is None or touch.margin is None else touch.margin,
+                **margin,
                 gravity=pipeline.has(Gravity, name),
                 inertia=pipeline.of(Inertia, name)[0].dynamic,
                 alpha=spec.solver.alpha,
