@@ -19,15 +19,9 @@ import numpy as np
 import pytest
 
 from softmj import Body, Elastic, KelvinVoigt, Simulation, box, rectangle
-from softmj.core.contact import (
-    ContactSet,
-    ContactSolver,
-    ObstacleContact,
-    StaticObstacle,
-    candidates,
-    solve_contacts,
-)
+from softmj.core.contact import ContactSet, ContactSolver, candidates, solve_contacts
 from softmj.core.integrators.implicit import StepContext
+from softmj.core.obstacles import ObstacleContact, StaticObstacle
 from softmj.core.shapes import (
     KINDS,
     convex_hull_distance,
