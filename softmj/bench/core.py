@@ -105,9 +105,11 @@ ACCURACY_RUNS = (
     ("trapezoid", 4e-3),
     ("trapezoid", 1e-3),
     ("trapezoid", 2.5e-4),
-    ("rk4", 2e-5),
-    ("symplectic_euler", 1e-5),
+    ("rk4", 5e-5),
+    ("symplectic_euler", 2e-5),
+    ("radau rtol=1e-3", 1e-3),
 )
+QUICK_RUNS = ("implicit", "trapezoid")
 
 
 def lecture_residual(integrator, dt: float, alpha: float = 1e6) -> tuple[float, float]:
@@ -119,21 +121,28 @@ def lecture_residual(integrator, dt: float, alpha: float = 1e6) -> tuple[float, 
     return 100 * lecture.mean_pushed_displacement(scene, scene.simulation.state.u), wall
 
 
-def accuracy_table(quick: bool, reference_rtol: float) -> dict:
-    """Residual error of each integrator and dt against a tight Radau reference, with wall time.
+def _integrator(name: str):
+    if name.startswith("radau"):
+        rtol = float(name.split("=")[1])
+        return Reference("Radau", rtol=rtol, atol=rtol * 1e-5)
+    return Implicit(0.5) if name == "trapezoid" else name
 
-    Explicit integrators cannot resolve alpha = 1e6 at their dt, so they run with
-    alpha = 0.1 / dt (critically damped constraint drift on ~10 steps); the paths are
-    piecewise linear, so alpha only matters where the constraint set changes.
+
+def accuracy_table(quick: bool) -> dict:
+    """Residual error of each integrator and dt against the exact exponential reference.
+
+    The reference steps the lecture's linear system by matrix exponentials, exact for its
+    piecewise-linear push (tests/test_reference.py holds it against Radau). Explicit
+    integrators cannot resolve alpha = 1e6 at their dt, so they run with alpha = 0.1 / dt;
+    the paths are piecewise linear, so alpha matters only where the constraint set changes.
     """
-    reference, reference_wall = lecture_residual(
-        Reference("Radau", rtol=reference_rtol, atol=reference_rtol * 1e-4), DT
-    )
-    runs = ACCURACY_RUNS if not quick else ACCURACY_RUNS[:3] + ACCURACY_RUNS[4:7]
+    reference, reference_wall = lecture_residual("exponential", DT)
     rows = []
-    for name, dt in runs:
-        alpha = 1e6 if name in ("implicit", "trapezoid") else 0.1 / dt
-        residual, wall = lecture_residual(Implicit(0.5) if name == "trapezoid" else name, dt, alpha)
+    for name, dt in ACCURACY_RUNS:
+        if quick and name not in QUICK_RUNS:
+            continue
+        explicit = name in ("rk4", "symplectic_euler")
+        residual, wall = lecture_residual(_integrator(name), dt, 0.1 / dt if explicit else 1e6)
         rows.append(
             {
                 "integrator": name,
@@ -141,19 +150,13 @@ def accuracy_table(quick: bool, reference_rtol: float) -> dict:
                 "residual_cm": residual,
                 "error_cm": abs(residual - reference),
                 "wall_s": wall,
-                "wall_vs_implicit_1ms": None,
             }
         )
     base = next(r["wall_s"] for r in rows if r["integrator"] == "implicit" and r["dt"] == 1e-3)
     for row in rows:
         row["wall_vs_implicit_1ms"] = row["wall_s"] / base
     return {
-        "reference": {
-            "method": "radau",
-            "rtol": reference_rtol,
-            "residual_cm": reference,
-            "wall_s": reference_wall,
-        },
+        "reference": {"method": "exponential", "residual_cm": reference, "wall_s": reference_wall},
         "rows": rows,
     }
 

@@ -26,6 +26,7 @@ from softmj.core.integrators import (
     Integrator,
     make_integrator,
 )
+from softmj.core.integrators.implicit import ContactCallback
 from softmj.core.problem import DEFAULT_ALPHA, Problem, State
 from softmj.core.validate import positive
 from softmj.errors import DivergenceError, SolverError
@@ -131,29 +132,50 @@ class Simulation:
 
     # Stepping --------------------------------------------------------------------------------
 
-    def step(self) -> State:
-        """Advance one step."""
-        new, energy = self.integrator.step(
-            self.problem, self.state, self.dt, with_energy=self.account is not None
-        )
+    def step(self, contact: ContactCallback | None = None) -> State:
+        """Advance one step; `contact` (implicit integrators only) adds contact forces
+        solved inside the step (see `softmj.core.integrators.implicit.StepContext`)."""
+        if contact is None:
+            new, energy = self.integrator.step(
+                self.problem, self.state, self.dt, with_energy=self.account is not None
+            )
+        elif isinstance(self.integrator, Implicit):
+            new, energy = self.integrator.step(
+                self.problem, self.state, self.dt, self.account is not None, contact
+            )
+        else:
+            raise SolverError(f"contact needs an implicit integrator, not {self.integrator.name!r}")
         self._accept(new)
         if self.account is not None and energy is not None:
             self.account.add(self.problem, new, energy)
         return new
 
-    def _accept(self, state: State) -> None:
+    def check(self, state: State) -> None:
+        """Raise DivergenceError if `state` is not finite or its displacement runs away."""
         for quantity in ("u", "v", "zeta"):
             if not math.isfinite(float(getattr(state, quantity).sum())):
-                self._diverged(state, quantity, "is not finite")
-        if np.abs(state.u).max() > self._runaway:
-            self._diverged(state, "u", f"exceeds {self._runaway:.3g} m")
-        self.state = state
+                raise self.divergence(state, quantity, "is not finite")
+        if state.u.size and np.abs(state.u).max() > self._runaway:
+            raise self.divergence(state, "u", f"exceeds {self._runaway:.3g} m")
 
-    def _diverged(self, state: State, quantity: str, what: str) -> None:
-        raise DivergenceError(
+    def runaway_check(self, state: State, quantity: str, values: np.ndarray, scale: float) -> None:
+        """Raise DivergenceError if `values` (e.g. a velocity times dt [m]) is not finite or
+        exceeds the runaway size; for checks inside a step."""
+        if not math.isfinite(float(values.sum())):
+            raise self.divergence(state, quantity, "is not finite")
+        if values.size and scale * np.abs(values).max() > self._runaway:
+            raise self.divergence(state, quantity, f"moves more than {self._runaway:.3g} m")
+
+    def divergence(self, state: State, quantity: str, what: str) -> DivergenceError:
+        """The error naming this body, the step and the quantity that diverged."""
+        return DivergenceError(
             f"body {self.body.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
             f"{quantity} {what}; try a smaller dt or the implicit integrator"
         )
+
+    def _accept(self, state: State) -> None:
+        self.check(state)
+        self.state = state
 
     def run(
         self,

@@ -347,14 +347,10 @@ class CoSimulation:
         sim = soft.sim
         if not candidates.size:
             soft.solver.reset()
-        new, energy = sim.integrator.step(
-            sim.problem,
-            sim.state,
-            dt,
-            with_energy=sim.account is not None,
-            contact=contact if candidates.size else None,
-        )
-        soft.check(new)
+        try:
+            new = sim.step(contact=contact if candidates.size else None)
+        except DivergenceError as error:
+            raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
         forces = solved.get("forces", np.zeros((0, dim)))
         nodal = solved.get("force", np.zeros(soft.spec.body.n_dofs))
         if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(nodal))):
@@ -362,9 +358,6 @@ class CoSimulation:
                 f"soft body {soft.name!r}: non-finite contact force at step {new.step} "
                 f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
             )
-        sim.state = new
-        if sim.account is not None and energy is not None:
-            sim.account.add(sim.problem, new, energy)
         self.timings.solve += clock.perf_counter() - tick
         tick = clock.perf_counter()
         soft.last_candidates, soft.last_forces = candidates, forces

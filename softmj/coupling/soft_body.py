@@ -24,12 +24,10 @@ from softmj.coupling.detect import Candidates
 from softmj.coupling.grasp import Grasp
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
 from softmj.coupling.placement import Placement
-from softmj.errors import CouplingError, DivergenceError
+from softmj.errors import CouplingError
 
 #: Default contact detection margin [m] (grown with the relative speed, see detect.py).
 DEFAULT_MARGIN = 2e-3
-#: A displacement larger than this many body sizes counts as divergence.
-RUNAWAY_SIZES = 1e3
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -116,7 +114,6 @@ class SoftBody:
         self.grasps: dict[int, Grasp] = {}  # by pad geom id
         self.last_candidates = Candidates.empty(spec.body.dim)
         self.last_forces = np.zeros((0, spec.body.dim))
-        self._runaway = RUNAWAY_SIZES * float(np.ptp(spec.body.mesh.points, axis=0).max())
 
     def fix(self, *args, **kwargs) -> None:
         self.sim.fix(*args, **kwargs)
@@ -151,26 +148,8 @@ class SoftBody:
             return np.zeros(0, np.int64)
         return np.concatenate([g.nodes for g in self.grasps.values()])
 
-    def check(self, state: State) -> None:
-        """DivergenceError naming the body and the step if the state is not finite or runs away."""
-        for quantity in ("u", "v", "zeta"):
-            if not math.isfinite(float(getattr(state, quantity).sum())):
-                self._diverged(state, quantity, "is not finite")
-        if state.u.size and np.abs(state.u).max() > self._runaway:
-            self._diverged(state, "u", f"exceeds {self._runaway:.3g} m")
-
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
         (checked before the contact solve, which would overflow on it)."""
-        w = context.w_free
-        fake = context.state.evolve(t=context.t0 + context.dt, step=context.state.step + 1)
-        if not math.isfinite(float(w.sum())):
-            self._diverged(fake, "free velocity w", "is not finite")
-        if w.size and context.dt * np.abs(w).max() > self._runaway:
-            self._diverged(fake, "free velocity w", f"moves more than {self._runaway:.3g} m")
-
-    def _diverged(self, state: State, quantity: str, what: str) -> None:
-        raise DivergenceError(
-            f"soft body {self.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
-            f"{quantity} {what}; nothing was sent to MuJoCo"
-        )
+        ahead = context.state.evolve(t=context.t0 + context.dt, step=context.state.step + 1)
+        self.sim.runaway_check(ahead, "free velocity w", context.w_free, context.dt)

@@ -123,7 +123,7 @@ class StepContext:
 
 
 #: A contact solver returns the contact forces on the body [N], shape (n_dofs,).
-ContactSolver = Callable[[StepContext], np.ndarray]
+ContactCallback = Callable[[StepContext], np.ndarray]
 
 
 class Implicit:
@@ -193,7 +193,7 @@ class Implicit:
         state: State,
         dt: float,
         with_energy: bool = False,
-        contact: ContactSolver | None = None,
+        contact: ContactCallback | None = None,
     ) -> tuple[State, StepEnergy | None]:
         """Advance `state` by dt [s]; returns the new state and, if asked, its energy terms.
 
