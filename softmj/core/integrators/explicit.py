@@ -7,8 +7,6 @@ at order 1 and 4. Neither refactorizes anything but the mass matrix.
 
 from __future__ import annotations
 
-import numpy as np
-
 from softmj.core.constraints import ActiveSet
 from softmj.core.integrators.firstorder import FirstOrderSystem
 from softmj.core.problem import Problem, State
@@ -28,20 +26,6 @@ class _Explicit:
             self._key = key
         return self._system
 
-    def _finish(self, system: FirstOrderSystem, old: State, t1: float, y1: np.ndarray) -> State:
-        u, v, zeta = system.unpack(y1)
-        f, target = system.forcing(t1)
-        _, multipliers = system.accelerations(u, v, zeta, f, target)
-        return State(
-            t1,
-            old.step + 1,
-            u.copy(),
-            v.copy(),
-            (u - old.u) / (t1 - old.t),
-            zeta.copy(),
-            system.active.split(multipliers),
-        )
-
 
 class SymplecticEuler(_Explicit):
     """v_{n+1} = v_n + h a(u_n, v_n, zeta_n); u_{n+1} = u_n + h v_{n+1}; zeta likewise. Order 1."""
@@ -56,7 +40,7 @@ class SymplecticEuler(_Explicit):
         v1 = state.v + dt * a
         u1 = state.u + dt * v1
         zeta1 = state.zeta + dt * (-state.zeta / system.taus[:, None] + v1[None])
-        return self._finish(system, state, state.t + dt, system.pack(u1, v1, zeta1)), None
+        return system.state_at(state.t + dt, system.pack(u1, v1, zeta1), state), None
 
 
 class RK4(_Explicit):
@@ -73,4 +57,4 @@ class RK4(_Explicit):
         k3 = system.derivative(t + dt / 2, y + dt / 2 * k2)
         k4 = system.derivative(t + dt, y + dt * k3)
         y1 = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return self._finish(system, state, t + dt, y1), None
+        return system.state_at(t + dt, y1, state), None

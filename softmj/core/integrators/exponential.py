@@ -55,18 +55,7 @@ class Exponential:
             slope = (c_end - c_start) / (dt * (1 - 2 * INSIDE))
             c0 = c_start - INSIDE * dt * slope
             y = Phi @ y + Gamma0 @ c0 + Gamma1 @ slope
-            u, v, zeta = system.unpack(y)
-            f, target = system.forcing(float(t1))
-            _, multipliers = system.accelerations(u, v, zeta, f, target)
-            previous = State(
-                float(t1),
-                previous.step + 1,
-                u.copy(),
-                v.copy(),
-                (u - previous.u) / dt,
-                zeta.copy(),
-                active.split(multipliers),
-            )
+            previous = system.state_at(float(t1), y, previous)
             states.append(previous)
         return states
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from softmj.core.constraints import ActiveSet
 from softmj.core.linsolve import Factorization
-from softmj.core.problem import Problem
+from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
 
 
@@ -83,6 +83,21 @@ class FirstOrderSystem:
             a[:] = self.mass.solve(force)
             multipliers = np.zeros((0,) + u.shape[1:])
         return a, multipliers
+
+    def state_at(self, t: float, y: np.ndarray, previous: State) -> State:
+        """The State for y at time t, one step after `previous` (multipliers evaluated at t)."""
+        u, v, zeta = self.unpack(y)
+        f, target = self.forcing(t)
+        _, multipliers = self.accelerations(u, v, zeta, f, target)
+        return State(
+            float(t),
+            previous.step + 1,
+            u.copy(),
+            v.copy(),
+            (u - previous.u) / (t - previous.t),
+            zeta.copy(),
+            self.active.split(multipliers),
+        )
 
     def derivative(self, t: float, y: np.ndarray) -> np.ndarray:
         u, v, zeta = self.unpack(y)

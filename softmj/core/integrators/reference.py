@@ -47,18 +47,7 @@ class Reference:
             )
         states, previous = [], state
         for index, t in enumerate(solution.t):
-            u, v, zeta = system.unpack(solution.y[:, index])
-            f, target = system.forcing(t)
-            _, multipliers = system.accelerations(u, v, zeta, f, target)
-            previous = State(
-                float(t),
-                previous.step + 1,
-                u.copy(),
-                v.copy(),
-                (u - previous.u) / (t - previous.t),
-                zeta.copy(),
-                active.split(multipliers),
-            )
+            previous = system.state_at(t, solution.y[:, index], previous)
             states.append(previous)
         return states
 
