@@ -512,3 +512,29 @@ def test_element_stress_sums_spring_and_mode_terms():
         rtol=0,
         atol=1e-10 * np.abs(sigma).max(),
     )
+
+
+def test_recorded_stress_fields_equal_the_outputs_of_the_recorded_states():
+    """Simulation.run(record=...) of derived fields equals softmj.core.outputs applied to the
+    same states (recomputed here from the recorded u and w)."""
+    from softmj import KelvinVoigt, Simulation, rectangle
+    from softmj.core import outputs
+    from softmj.core.body import Body
+    from softmj.core.problem import State
+
+    body = Body(
+        mesh=rectangle(0.1, 0.1, 4, 4),
+        material=KelvinVoigt(1e5, 50.0, 0.3),
+        density=1000.0,
+        thickness=0.01,
+    )
+    sim = Simulation(body, dt=1e-3, gravity=(0.0, -9.81))
+    sim.fix("base", [0, 1, 2, 3])
+    records = sim.run(until=0.02, record=("u", "stress", "von_mises", "strain"))
+    u = records.array("u")
+    assert records.array("stress").shape == (len(records.t), body.mesh.n_cells, 3)
+    last = State(sim.state.t, sim.state.step, u[-1], sim.state.v, sim.state.w, sim.state.zeta)
+    np.testing.assert_array_equal(records.array("strain")[-1], outputs.element_strain(body, u[-1]))
+    np.testing.assert_array_equal(records.array("stress")[-1], outputs.element_stress(body, last))
+    np.testing.assert_array_equal(records.array("von_mises")[-1], outputs.von_mises(body, last))
+    assert np.all(records.array("von_mises")[1:].max(axis=1) > 0)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from softmj.core import outputs
 from softmj.core.body import Body
 from softmj.core.constraints import Constraint, ConstraintSet
 from softmj.core.energy import EnergyAccount
@@ -34,7 +35,14 @@ from softmj.errors import DivergenceError, SolverError
 #: A displacement larger than this many body sizes counts as divergence.
 RUNAWAY_SIZES = 1e3
 
-RECORDABLE = ("u", "v", "zeta", "multipliers")
+#: Derived per-element outputs a run can record, each a function of (body, state).
+DERIVED: dict[str, Callable[[Body, State], object]] = {
+    "strain": lambda body, state: outputs.element_strain(body, state.u),
+    "stress": outputs.element_stress,
+    "branch_stress": outputs.branch_stresses,
+    "von_mises": outputs.von_mises,
+}
+RECORDABLE = ("u", "v", "zeta", "multipliers", *DERIVED)
 
 
 @dataclass
@@ -184,7 +192,11 @@ class Simulation:
         record: Sequence[str] = ("u",),
         observe: Callable[[State], None] | None = None,
     ) -> Records:
-        """Step until time `until` [s]; record fields every `record_every` steps."""
+        """Step until time `until` [s]; record fields every `record_every` steps.
+
+        `record` names state fields (u, v, zeta, multipliers) and derived element outputs
+        (strain, stress, branch_stress, von_mises; see `softmj.core.outputs`).
+        """
         if not math.isfinite(until):
             raise SolverError(f"run until must be a finite time [s], got {until!r}")
         if int(record_every) != record_every or record_every < 1:
@@ -230,7 +242,7 @@ class Simulation:
         state = self.state
         records.t.append(state.t)
         for name in names:
-            value = getattr(state, name)
+            value = DERIVED[name](self.body, state) if name in DERIVED else getattr(state, name)
             records.fields[name].append(
                 {k: v.copy() for k, v in value.items()} if isinstance(value, dict) else value.copy()
             )
