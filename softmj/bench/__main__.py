@@ -1,8 +1,10 @@
-"""Benchmarks: `python -m softmj.bench core|effects [--quick] [--json]` (figures, not tests).
+"""Benchmarks: `python -m softmj.bench core|effects|cosim [--quick] [--json]` (figures, not tests).
 
 core      step cost, MuJoCo flex beside it, what accuracy costs (softmj.bench.core)
 effects   per-step cost of each scene effect; switched-off effects cost nothing
           (softmj.bench.effects)
+cosim     coupling step split and cost over the bare soft step, grasp-lift real-time factor,
+          MuJoCo flex pushed by the same finger, the BADQACC case (softmj.bench.cosim)
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import importlib
 import json
 import sys
 
-SUITES = ("core", "effects")
+SUITES = ("core", "effects", "cosim")
 
 
 def main(argv: list[str] | None = None) -> int:
