@@ -49,12 +49,12 @@ DEFAULT_MAX_ITERATIONS = 2000
 DEFAULT_NEWTON_EVERY = 25
 
 
-def _checked(value: object, name: str, shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
-    """A read-only copy of `value` with this shape, finite (CouplingError naming the field)."""
-    array = np.array(value, dtype=dtype)
+def _checked(value: object, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A read-only float copy of `value` of this shape, finite (CouplingError naming it)."""
+    array = np.array(value, dtype=float)
     if array.shape != shape:
         raise CouplingError(f"contact {name} must have shape {shape}, got {array.shape}")
-    if dtype is float and not math.isfinite(float(array.sum())) and not np.isfinite(array).all():
+    if not math.isfinite(float(array.sum())) and not np.isfinite(array).all():
         bad = np.argwhere(~np.isfinite(array))[:5].tolist()
         raise CouplingError(f"contact {name} must be finite, got NaN or inf at index {bad}")
     array.setflags(write=False)

@@ -173,62 +173,74 @@ class Delassus:
         contacts drop out; one dense solve on the others gives the new forces.
         """
         c, d = self.shape
-        k = c * d
         gap_rate = y[:, 0] + self.rate
         zn = p[:, 0] - gap_rate / self.wnn
         on = zn > 0.0
-        active = np.flatnonzero(on)
-        new = np.zeros((c, d))
-        n_active = active.size
-        if n_active == 0:
-            return new
-        everyone = n_active == c
-        Wl3 = self.Wl.reshape(c, d, k)
-        J = self.Wl.copy() if everyone else Wl3[active].reshape(n_active * d, k)
-        F = y.copy() if everyone else y[active]  # the sticking rows (and every normal row)
-        F[:, 0] = gap_rate[active]
-        zt = p[active, 1:] - y[active, 1:] / self.alpha[active, None]
-        radius = self.mu[active] * zn[active]
-        norm = _norms(zt)
-        slide = np.flatnonzero((radius <= 0.0) | (norm > radius))
+        if not on.any():
+            return np.zeros((c, d))
+        zt = p[:, 1:] - y[:, 1:] / self.alpha[:, None]
+        radius = self.mu * zn
+        J = self.Wl.copy()  # the sticking rows, and every normal row
+        F = y.copy()
+        F[:, 0] = gap_rate
+        slide = np.flatnonzero(on & ((radius <= 0.0) | (_norms(zt) > radius)))
         if slide.size:
-            J = J.reshape(n_active, d, k)
-            i, r, n = active[slide], radius[slide], norm[slide]
-            safe = np.where(n > 0.0, n, 1.0)
-            direction = zt[slide] / safe[:, None] * (n > 0.0)[:, None]
-            mu = self.mu[i]
-            # d/dp of p_t - mu zn direction: zn and zt are affine in p through Wl
-            Jt = (direction * (mu / self.wnn[i])[:, None])[:, :, None] * Wl3[i, 0][:, None, :]
-            rows, tangents = np.arange(slide.size)[:, None], np.arange(d - 1)
-            Jt[rows, tangents, (i * d)[:, None]] -= mu[:, None] * direction
-            columns = (i * d + 1)[:, None, None] + tangents
-            if d == 2:  # the slip direction is +-1: no bending term
-                Jt[rows[:, :, None], tangents[:, None], columns] += 1.0
-            else:
-                ratio = np.where(n > 0.0, r / safe, 0.0)
-                bend = ratio[:, None, None] * (
-                    np.eye(2) - direction[:, :, None] * direction[:, None, :]
-                )
-                Jt += np.matmul(bend / self.alpha[i, None, None], Wl3[i, 1:])
-                Jt[rows[:, :, None], tangents[:, None], columns] += np.eye(2) - bend
-            J[slide, 1:] = Jt
-            F[slide, 1:] = p[i, 1:] - r[:, None] * direction
-            J = J.reshape(n_active * d, k)
-        rhs = F.ravel()
-        if not everyone:  # separated contacts go to p = 0 exactly
-            dofs = (active[:, None] * d + np.arange(d)).ravel()
+            self._sliding_rows(J, F, p, zt, radius, slide)
+        if on.all():
+            A, rhs = J, F.ravel()
+        else:  # separated contacts go to p = 0 exactly
+            keep = np.repeat(on, d)
+            rows = J[keep]
+            A, rhs = rows[:, keep], F.ravel()[keep]
             if p[~on].any():
-                separated = np.repeat(~on, d)
-                rhs = rhs - J[:, separated] @ p.ravel()[separated]
-            J = J[:, dofs]
-        if self.redundant:  # a node in two contacts: J may be singular, take the least-norm step
-            step = np.linalg.lstsq(J, rhs, rcond=1e-12)[0]
+                rhs = rhs - rows[:, ~keep] @ p.ravel()[~keep]
+        if self.redundant:  # a node in two contacts: A may be singular, take the least-norm step
+            step = np.linalg.lstsq(A, rhs, rcond=1e-12)[0]
         else:
-            _, _, step, info = dgesv(J, rhs, overwrite_a=True, overwrite_b=True)
+            _, _, step, info = dgesv(A, rhs, overwrite_a=True, overwrite_b=True)
             if info:
                 raise np.linalg.LinAlgError("singular Newton matrix")
-        new[active] = p[active] - step.reshape(-1, d)
+        new = np.zeros((c, d))
+        new[on] = p[on] - step.reshape(-1, d)
         return new
+
+    def _sliding_rows(
+        self,
+        J: np.ndarray,
+        F: np.ndarray,
+        p: np.ndarray,
+        zt: np.ndarray,
+        radius: np.ndarray,
+        slide: np.ndarray,
+    ) -> None:
+        """Rows of the sliding contacts `slide` in J (k, k) and F (c, d), in place: the
+        linearization of p_t - radius direction, direction = zt/|zt|, with zn and zt affine
+        in p through Wl."""
+        c, d = self.shape
+        mu, r = self.mu[slide], radius[slide]
+        if d == 2:  # direction = +-1: no bending term
+            s = np.sign(zt[slide, 0])
+            row = slide * 2 + 1
+            J[row] = (s * mu / self.wnn[slide])[:, None] * self.Wl[slide * 2]
+            J[row, slide * 2] -= mu * s
+            J[row, row] += 1.0
+            F[slide, 1] = p[slide, 1] - r * s
+            return
+        n = _norms(zt[slide])
+        safe = np.where(n > 0.0, n, 1.0)
+        direction = zt[slide] / safe[:, None] * (n > 0.0)[:, None]
+        Wl3 = self.Wl.reshape(c, d, c * d)
+        Jt = (direction * (mu / self.wnn[slide])[:, None])[:, :, None] * Wl3[slide, 0][:, None, :]
+        bend = np.where(n > 0.0, r / safe, 0.0)[:, None, None] * (
+            np.eye(2) - direction[:, :, None] * direction[:, None, :]
+        )
+        Jt += np.matmul(bend / self.alpha[slide, None, None], Wl3[slide, 1:])
+        rows, tangents = np.arange(slide.size)[:, None], np.arange(2)
+        Jt[rows, tangents, (slide * d)[:, None]] -= mu[:, None] * direction
+        columns = (slide * d + 1)[:, None, None] + tangents
+        Jt[rows[:, :, None], tangents[:, None], columns] += np.eye(2) - bend
+        J.reshape(c, d, c * d)[slide, 1:] = Jt
+        F[slide, 1:] = p[slide, 1:] - r[:, None] * direction
 
 
 def _pgs_sweep(p: np.ndarray, y: np.ndarray, data: dict) -> None:
@@ -292,7 +304,7 @@ def newton(
         except np.linalg.LinAlgError:
             break
         steps += 1
-        if not np.isfinite(p).all():
+        if not math.isfinite(float(p.sum())):
             break
         y = local.velocity(p)
         projected = p.copy()
