@@ -253,13 +253,12 @@ def solve_contacts(
         dim: spatial dimension of the body, 2 or 3.
         warm_start: initial guess of each contact's force on the body [N], shape (c, dim)
             (zero for a new contact). With one, the solve starts with up to NEWTON_STEPS
-            active-set Newton steps from the statuses it implies and falls back to PGS only
-            if they do not settle; without one it runs PGS from zero.
+            (softmj.core.delassus) active-set Newton steps from the statuses it implies and
+            falls back to PGS only if they do not settle; without one it runs PGS from zero.
         rtol: the solve stops when the residual [m/s] is below rtol times the velocity scale.
         max_iterations: cap on PGS sweeps (a warning is logged when it is hit).
-        newton_every: after every this many sweeps without convergence, try up to
-            NEWTON_STEPS semismooth Newton steps from the PGS iterate (kept only while they
-            lower the residual).
+        newton_every: after every this many PGS sweeps without convergence, try up to
+            NEWTON_STEPS semismooth Newton steps from the PGS iterate (the best is kept).
         max_push_out_speed: if set [m/s], an existing penetration is removed at most this fast
             (-g/dt is capped), so deep penetrations resolve over several steps instead of
             ejecting the node in one; None removes any penetration within the step.

@@ -152,7 +152,7 @@ class Delassus:
         return np.hypot(normal, self.alpha * _norms(pt - z * shrink[:, None]))
 
     def project(self, p: np.ndarray) -> bool:
-        """Put forces p (c, d) into their friction cones, in place; False if they were."""
+        """Put forces p (c, d) into their friction cones, in place; False if already inside."""
         radius = self.mu * p[:, 0]
         norm = _norms(p[:, 1:])
         over = norm > radius
