@@ -320,7 +320,7 @@ def test_theta_inside_is_accepted(theta):
 
 
 def test_unknown_record_field():
-    refuses(lambda: supported().run(0.01, record=("stress",)), SolverError, "'stress'", "'u'")
+    refuses(lambda: supported().run(0.01, record=("pressure",)), SolverError, "'pressure'", "'u'")
 
 
 SUPPORTS = {"none": (), "one-node": ([0], None), "one-node-and-a-roller": ([0, 1], (1,))}

@@ -215,7 +215,7 @@ def _problem(
     if c == 0:
         return np.zeros(0, np.int64), np.zeros((0, dim, dim)), None
     frames = contact_frames(contacts.normal)
-    Wl = local_delassus(context.response(dofs)[dofs], frames)
+    Wl = local_delassus(context.delassus(dofs), frames)
     compliance = Wl.diagonal()[::dim]
     live = np.flatnonzero(compliance > HELD_COMPLIANCE * max(float(compliance.max()), 0.0))
     if live.size == 0:

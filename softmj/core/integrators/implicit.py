@@ -76,18 +76,19 @@ class _Factored:
     theta_w: np.ndarray  # tau_m d_theta,m coefficient of w in zeta_theta
     mean_zeta: np.ndarray  # phi1_m
     mean_w: np.ndarray  # tau_m (1 - phi1_m)
-    response_cache: dict[int, np.ndarray] = field(default_factory=dict)
+    responses: _Responses = field(default_factory=lambda: _Responses())
 
-    def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs)).
+    def response_slots(self, dofs: np.ndarray, hth: float) -> np.ndarray:
+        """Columns of `responses` for these DOFs, solving the ones not cached yet.
 
         Column d is h theta S_ff^{-1} e_d on the free DOFs and zero on constrained ones (they
-        are held); columns are solved once per factorization and cached, so a contact that
-        persists costs no new solve.
+        are held): the change of w per unit force [N] on DOF d. Columns are solved once per
+        factorization, so a contact that persists costs no new solve.
         """
-        n = self.S.shape[0]
-        missing = [int(d) for d in dofs if int(d) not in self.response_cache]
+        cache = self.responses
+        missing = [int(d) for d in dict.fromkeys(np.asarray(dofs).tolist()) if d not in cache.slot]
         if missing:
+            n = self.S.shape[0]
             free_position = np.full(n, -1)
             free_position[self.free] = np.arange(self.free.size)
             rhs = np.zeros((self.free.size, len(missing)))
@@ -95,11 +96,38 @@ class _Factored:
                 if free_position[dof] >= 0:
                     rhs[free_position[dof], column] = hth
             solved = self.factor.solve(rhs) if self.free.size else rhs
-            for column, dof in enumerate(missing):
-                full = np.zeros(n)
-                full[self.free] = solved[:, column]
-                self.response_cache[dof] = full
-        return np.stack([self.response_cache[int(d)] for d in dofs], axis=1)
+            columns = np.zeros((n, len(missing)))
+            columns[self.free] = solved
+            cache.add(missing, columns)
+        return np.fromiter((cache.slot[int(d)] for d in dofs), np.int64, len(dofs))
+
+    def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
+        """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
+        return self.responses.columns[:, self.response_slots(dofs, hth)]
+
+    def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
+        """The block of `response` on its own DOFs, shape (len(dofs), len(dofs))."""
+        slots = self.response_slots(dofs, hth)
+        return self.responses.columns[np.asarray(dofs)[:, None], slots[None, :]]
+
+
+@dataclass
+class _Responses:
+    """Response columns of one factorization, stored side by side with a DOF -> column map."""
+
+    columns: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    slot: dict[int, int] = field(default_factory=dict)
+
+    def add(self, dofs: list[int], columns: np.ndarray) -> None:
+        used = len(self.slot)
+        if used + len(dofs) > self.columns.shape[1]:
+            grown = np.zeros((columns.shape[0], max(2 * self.columns.shape[1], used + len(dofs))))
+            if used:
+                grown[:, :used] = self.columns[:, :used]
+            self.columns = grown
+        self.columns[:, used : used + len(dofs)] = columns
+        for offset, dof in enumerate(dofs):
+            self.slot[dof] = used + offset
 
 
 @dataclass(frozen=True)
@@ -112,6 +140,8 @@ class StepContext:
         w_free: the step's mean velocity without contact forces [m/s], shape (n_dofs,).
         response: `response(dofs)` -> (n_dofs, k) change of w per unit contact force [N] on
             each of those DOFs (forces act at the theta point of the step).
+        delassus: `delassus(dofs)` -> (k, k), the rows of `response(dofs)` at those DOFs
+            (what a contact solver needs, without gathering full columns).
     """
 
     t0: float
@@ -120,6 +150,7 @@ class StepContext:
     state: State
     w_free: np.ndarray
     response: Callable[[np.ndarray], np.ndarray]
+    delassus: Callable[[np.ndarray], np.ndarray]
 
 
 #: A contact solver returns the contact forces on the body [N], shape (n_dofs,).
@@ -245,7 +276,13 @@ class Implicit:
         contact_force = None
         if contact is not None:
             context = StepContext(
-                t0, dt, theta, state, w.copy(), lambda dofs: fac.response(dofs, hth)
+                t0,
+                dt,
+                theta,
+                state,
+                w.copy(),
+                lambda dofs: fac.response(dofs, hth),
+                lambda dofs: fac.delassus(dofs, hth),
             )
             contact_force = contact(context)
             touched = np.flatnonzero(contact_force)
