@@ -23,13 +23,12 @@ the ratios are fair on a noisy machine:
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import math
 import re
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -37,7 +36,7 @@ import mujoco
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from softmj.bench.flex import flex_badqacc_case, flex_xml
+from softmj.bench.flex import captured_mujoco_warnings, flex_badqacc_case, flex_xml
 from softmj.bench.timing import seconds_per_call
 from softmj.core.body import Body
 from softmj.core.meshgen import box
@@ -184,19 +183,8 @@ def flex_push_model() -> mujoco.MjModel:
     xml = model_path("pusher.xml").read_text()
     xml = xml.replace('integrator="implicitfast"', 'integrator="discrete"')
     xml = xml.replace("</worldbody>", "\n".join(nodes) + "\n</worldbody>\n" + deformable, 1)
-    with _captured_warnings():
+    with captured_mujoco_warnings():
         return mujoco.MjModel.from_xml_string(xml)
-
-
-@contextlib.contextmanager
-def _captured_warnings() -> Iterator[list[str]]:
-    messages: list[str] = []
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(messages.append)
-    try:
-        yield messages
-    finally:
-        mujoco.set_mju_user_warning(previous)
 
 
 def run_flex_push(steps: int) -> dict:
@@ -207,7 +195,7 @@ def run_flex_push(steps: int) -> dict:
     data.qpos[z] = data.ctrl[act] = finger_target(0.0)
     mujoco.mj_forward(model, data)
     resets, peak = 0, 0.0
-    with _captured_warnings() as messages:
+    with captured_mujoco_warnings() as messages:
         start = time.perf_counter()
         for _ in range(steps):
             data.ctrl[act] = finger_target(data.time)

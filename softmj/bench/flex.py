@@ -133,7 +133,7 @@ def flex_xml(
 
 
 @contextlib.contextmanager
-def _captured_mujoco_warnings() -> Iterator[list[str]]:
+def captured_mujoco_warnings() -> Iterator[list[str]]:
     """Collect MuJoCo's warning texts instead of printing them and writing MUJOCO_LOG.TXT.
 
     The handler is process-wide (mju_user_warning); the previous one is restored on exit.
@@ -191,7 +191,7 @@ def flex_step_time(
         "error": None,
         "first_warning_step": None,
     }
-    with _captured_mujoco_warnings() as messages:
+    with captured_mujoco_warnings() as messages:
         try:
             model = mujoco.MjModel.from_xml_string(xml)
         except ValueError as error:  # the compiler runs mj_forward: engine errors surface here
