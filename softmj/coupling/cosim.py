@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from softmj.core.contact import ContactSet, ContactSolver
+from softmj.core.contact import ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.coupling.detect import GeomState, find_candidates
 from softmj.coupling.exchange import body_step
@@ -329,18 +329,10 @@ class CoSimulation:
         self.timings.detect += clock.perf_counter() - tick
         tick = clock.perf_counter()
         solved: dict[str, np.ndarray] = {}
-        contacts = ContactSet(
-            nodes=candidates.nodes,
-            normal=candidates.normal,
-            gap=candidates.gap,
-            obstacle_velocity=candidates.obstacle_velocity,
-            friction=candidates.friction,
-            obstacle=candidates.obstacle,
-        )
 
         def contact(context: StepContext) -> np.ndarray:
             soft.check_free(context)
-            result = soft.solver.solve(context, contacts, dim)
+            result = soft.solver.solve(context, candidates, dim)
             solved["force"], solved["forces"] = result.force, result.forces
             return result.force
 

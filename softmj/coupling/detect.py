@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softmj.core.contact import ContactSet
 from softmj.core.shapes import (
     box_distance,
     capsule_distance,
@@ -58,42 +59,6 @@ class GeomState:
     linear: np.ndarray
     angular: np.ndarray
     rbound: float
-
-
-@dataclass(frozen=True)
-class Candidates:
-    """Contact candidates of one body, arrays of length c (core frame unless said).
-
-    Attributes:
-        nodes: node index per candidate, shape (c,).
-        normal: unit normal from the obstacle into the body, shape (c, dim).
-        gap: signed distance [m] (negative = penetration), shape (c,).
-        obstacle_velocity: obstacle surface velocity at the node [m/s], shape (c, dim).
-        friction: Coulomb coefficient, shape (c,).
-        obstacle: position of the geom in the body's geom list, shape (c,).
-    """
-
-    nodes: np.ndarray
-    normal: np.ndarray
-    gap: np.ndarray
-    obstacle_velocity: np.ndarray
-    friction: np.ndarray
-    obstacle: np.ndarray
-
-    @property
-    def size(self) -> int:
-        return int(self.nodes.size)
-
-    @classmethod
-    def empty(cls, dim: int) -> Candidates:
-        return cls(
-            np.zeros(0, np.int64),
-            np.zeros((0, dim)),
-            np.zeros(0),
-            np.zeros((0, dim)),
-            np.zeros(0),
-            np.zeros(0, np.int64),
-        )
 
 
 #: Shape kinds whose distance function takes per-point sizes (so one call serves many geoms).
@@ -208,8 +173,8 @@ def find_candidates(
     margin: float,
     dt: float,
     friction: float | None = None,
-) -> Candidates:
-    """Candidates among `nodes` of a body at core `positions` (n, dim) moving at `velocities`.
+) -> ContactSet:
+    """Contact candidates among `nodes` at core `positions` (n, dim) moving at `velocities`.
 
     Args:
         placement: the body's pose in the world.
@@ -222,11 +187,11 @@ def find_candidates(
         friction: the body's own friction coefficient; the pair uses max(geom, body) like
             MuJoCo, the geom's alone if None.
 
-    Candidates come geom by geom (in the order of `geoms`), nodes in the order of `nodes`.
+    They come geom by geom (in the order of `geoms`), nodes in the order of `nodes`.
     """
     dim = placement.dim
     if nodes.size == 0 or not geoms:
-        return Candidates.empty(dim)
+        return ContactSet.empty(dim)
     table = geom_table(geoms)
     world = placement.to_world(positions[nodes])  # (k, 3)
     moving = velocities[nodes]
@@ -256,7 +221,7 @@ def find_candidates(
         near[e] = np.einsum("gkj,gkj->gk", offsets[e], offsets[e]) < (radius * radius)[:, None]
     pair_geom, pair_node = np.nonzero(near)
     if pair_geom.size == 0:
-        return Candidates.empty(dim)
+        return ContactSet.empty(dim)
     local = local_all[pair_geom, pair_node]
     distance = np.empty(pair_geom.size)
     normal_local = np.empty((pair_geom.size, 3))
@@ -282,14 +247,14 @@ def find_candidates(
             distance[mine], normal_local[mine] = found
     hit = np.flatnonzero(distance < reach[pair_geom])
     if hit.size == 0:
-        return Candidates.empty(dim)
+        return ContactSet.empty(dim)
     slot, near_node, gap = pair_geom[hit], pair_node[hit], distance[hit]
     normal = placement.vectors_to_body(np.einsum("mjk,mk->mj", rotation[slot], normal_local[hit]))
     if dim == 2:
         length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
         keep = np.flatnonzero(length >= MIN_IN_PLANE)
         if keep.size == 0:
-            return Candidates.empty(dim)
+            return ContactSet.empty(dim)
         if keep.size < hit.size:
             slot, near_node, gap, normal, length = (
                 x[keep] for x in (slot, near_node, gap, normal, length)
@@ -297,11 +262,11 @@ def find_candidates(
         normal = normal / length[:, None]
     velocity = linear[slot] + _cross(angular[slot], offsets[slot, near_node])
     mu = table.friction if friction is None else np.maximum(table.friction, friction)
-    return Candidates(
-        nodes[near_node],
-        normal,
-        gap,
-        placement.vectors_to_body(velocity),
-        mu[slot],
-        slot,
+    return ContactSet(
+        nodes=nodes[near_node],
+        normal=normal,
+        gap=gap,
+        obstacle_velocity=placement.vectors_to_body(velocity),
+        friction=mu[slot],
+        obstacle=slot,
     )

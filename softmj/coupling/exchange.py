@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from softmj.coupling.detect import Candidates, geom_table
+from softmj.core.contact import ContactSet
+from softmj.coupling.detect import geom_table
 from softmj.coupling.record import BodyStep, Exchange
 from softmj.coupling.soft_body import SoftBody
 
@@ -29,7 +30,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def body_step(
     soft: SoftBody,
-    candidates: Candidates,
+    candidates: ContactSet,
     forces: np.ndarray,
     nodal: np.ndarray,
     xipos: np.ndarray,

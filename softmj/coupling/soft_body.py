@@ -16,11 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from softmj.core.body import Body
-from softmj.core.contact import ContactSolver
+from softmj.core.contact import ContactSet, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.core.problem import DEFAULT_ALPHA, State
 from softmj.core.simulation import Simulation
-from softmj.coupling.detect import Candidates
 from softmj.coupling.grasp import Grasp
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
 from softmj.coupling.placement import Placement
@@ -112,7 +111,7 @@ class SoftBody:
         self.boundary = spec.body.mesh.boundary_nodes()
         self.solver = solver
         self.grasps: dict[int, Grasp] = {}  # by pad geom id
-        self.last_candidates = Candidates.empty(spec.body.dim)
+        self.last_candidates = ContactSet.empty(spec.body.dim)
         self.last_forces = np.zeros((0, spec.body.dim))
 
     def fix(self, *args, **kwargs) -> None:
