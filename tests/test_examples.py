@@ -24,15 +24,11 @@ SHORT_MAIN = {
     "rheology_bar": ["--preset", "KelvinVoigt", "--times", "0", "0.1", "--json"],
     "push_2d": ["--duration", "0.05", "--json"],
 }
-#: Examples written with the MuJoCo coupling: skipped (with this reason) only while absent.
-COUPLED = ("push_2d", "grasp_lift_3d")
 
 
 def load(name: str):
     path = EXAMPLES / f"{name}.py"
     if not path.is_file():
-        if name in COUPLED:
-            pytest.skip(f"examples/{name}.py does not exist yet (the coupling layer writes it)")
         pytest.fail(f"examples/{name}.py is listed here but missing")
     spec = importlib.util.spec_from_file_location(f"example_{name}", path)
     module = importlib.util.module_from_spec(spec)
