@@ -9,7 +9,6 @@ Integrators read a Problem and a State and return the next State; they never log
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -98,8 +97,6 @@ class Problem:
         loads: named nodal loads [N].
         inertia: False for a quasi-static body (M = 0).
         alpha: Baumgarte constant [1/s] of the lecture's constraint stabilization.
-        external: optional callable (t) -> nodal force (n_dofs,) [N] added to the loads, for
-            forces computed outside the core (the coupling layer's contacts).
     """
 
     body: Body
@@ -108,7 +105,6 @@ class Problem:
     loads: dict[str, NodalLoad] = field(default_factory=dict)
     inertia: bool = True
     alpha: float = DEFAULT_ALPHA
-    external: Callable[[float], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         self.alpha = positive(self.alpha, "alpha", SolverError)
@@ -143,14 +139,11 @@ class Problem:
         return self._gravity_load
 
     def applied_force(self, t: float) -> np.ndarray:
-        """Nodal loads plus external forces at time t [N], gravity excluded, shape (n_dofs,)."""
-        if not self.loads and self.external is None:
+        """Nodal loads at time t [N], gravity excluded, shape (n_dofs,)."""
+        if not self.loads:
             return self._no_force
         dim = self.body.dim
         total = np.zeros((self.body.mesh.n_nodes, dim))
         for load in self.loads.values():
             np.add.at(total, load.nodes, load.evaluate(t, dim))
-        force = total.ravel()
-        if self.external is not None:
-            force = force + self.external(t)
-        return force
+        return total.ravel()
