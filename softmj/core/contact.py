@@ -28,7 +28,6 @@ Rigid obstacles for core-only simulations are in `softmj.core.obstacles`.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +35,7 @@ import numpy as np
 from softmj.core.delassus import HELD_COMPLIANCE, Delassus, local_delassus
 from softmj.core.delassus import solve as solve_delassus
 from softmj.core.integrators.implicit import StepContext
-from softmj.core.validate import positive
+from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
 
 logger = logging.getLogger(__name__)
@@ -51,13 +50,9 @@ DEFAULT_NEWTON_EVERY = 25
 
 def _checked(value: object, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """A read-only float copy of `value` of this shape, finite (CouplingError naming it)."""
-    array = np.array(value, dtype=float)
+    array = finite_array(value, f"contact {name}", CouplingError)
     if array.shape != shape:
         raise CouplingError(f"contact {name} must have shape {shape}, got {array.shape}")
-    if not math.isfinite(float(array.sum())) and not np.isfinite(array).all():
-        bad = np.argwhere(~np.isfinite(array))[:5].tolist()
-        raise CouplingError(f"contact {name} must be finite, got NaN or inf at index {bad}")
-    array.setflags(write=False)
     return array
 
 

@@ -14,7 +14,9 @@ def finite_array(
 ) -> np.ndarray:
     """Return `value` as a new read-only array, refusing NaN or inf with a message naming `name`."""
     array = np.array(value, dtype=dtype)
-    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+    # The sum is finite iff every entry is (barring overflow): one pass on the usual path.
+    finite = array.dtype.kind != "f" or math.isfinite(float(array.sum()))
+    if not finite and not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[:5].tolist()
         raise error(f"{name} must be finite, got NaN or inf at index {bad}")
     array.setflags(write=False)
