@@ -79,55 +79,64 @@ class _Factored:
     responses: _Responses = field(default_factory=lambda: _Responses())
 
     def response_slots(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """Columns of `responses` for these DOFs, solving the ones not cached yet.
+        """Rows of `responses` for these DOFs, solving the ones not cached yet.
 
-        Column d is h theta S_ff^{-1} e_d on the free DOFs and zero on constrained ones (they
-        are held): the change of w per unit force [N] on DOF d. Columns are solved once per
+        Row s of DOF d is h theta S_ff^{-1} e_d on the free DOFs and zero on constrained ones
+        (they are held): the change of w per unit force [N] on DOF d. Rows are solved once per
         factorization, so a contact that persists costs no new solve.
         """
         cache = self.responses
-        missing = [int(d) for d in dict.fromkeys(np.asarray(dofs).tolist()) if d not in cache.slot]
-        if missing:
+        if cache.slot.size == 0:
+            cache.slot = np.full(self.S.shape[0], -1, np.int64)
+        slots = cache.slot[dofs]
+        if slots.size and slots.min() < 0:
+            missing = np.unique(np.asarray(dofs)[slots < 0])
             n = self.S.shape[0]
             free_position = np.full(n, -1)
             free_position[self.free] = np.arange(self.free.size)
-            rhs = np.zeros((self.free.size, len(missing)))
-            for column, dof in enumerate(missing):
-                if free_position[dof] >= 0:
-                    rhs[free_position[dof], column] = hth
+            rhs = np.zeros((self.free.size, missing.size))
+            on_free = free_position[missing] >= 0
+            rhs[free_position[missing[on_free]], np.flatnonzero(on_free)] = hth
             solved = self.factor.solve(rhs) if self.free.size else rhs
-            columns = np.zeros((n, len(missing)))
-            columns[self.free] = solved
-            cache.add(missing, columns)
-        return np.fromiter((cache.slot[int(d)] for d in dofs), np.int64, len(dofs))
+            rows = np.zeros((missing.size, n))
+            rows[:, self.free] = solved.T
+            cache.add(missing, rows)
+            slots = cache.slot[dofs]
+        return slots
 
     def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
-        return self.responses.columns[:, self.response_slots(dofs, hth)]
+        return self.responses.rows[self.response_slots(dofs, hth)].T
+
+    def respond(self, dofs: np.ndarray, forces: np.ndarray, hth: float) -> np.ndarray:
+        """Change of w [m/s] under `forces` [N] on these DOFs, shape (n_dofs,)."""
+        return forces @ self.responses.rows[self.response_slots(dofs, hth)]
 
     def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """The block of `response` on its own DOFs, shape (len(dofs), len(dofs))."""
         slots = self.response_slots(dofs, hth)
-        return self.responses.columns[np.asarray(dofs)[:, None], slots[None, :]]
+        return self.responses.rows[slots[None, :], np.asarray(dofs)[:, None]]
 
 
 @dataclass
 class _Responses:
-    """Response columns of one factorization, stored side by side with a DOF -> column map."""
+    """Response rows of one factorization, stored one after the other, with a DOF -> row map
+    (-1 where not solved yet)."""
 
-    columns: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    slot: dict[int, int] = field(default_factory=dict)
+    rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    slot: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    used: int = 0
 
-    def add(self, dofs: list[int], columns: np.ndarray) -> None:
-        used = len(self.slot)
-        if used + len(dofs) > self.columns.shape[1]:
-            grown = np.zeros((columns.shape[0], max(2 * self.columns.shape[1], used + len(dofs))))
+    def add(self, dofs: np.ndarray, rows: np.ndarray) -> None:
+        used, count = self.used, len(dofs)
+        if used + count > self.rows.shape[0]:
+            grown = np.zeros((max(2 * self.rows.shape[0], used + count), rows.shape[1]))
             if used:
-                grown[:, :used] = self.columns[:, :used]
-            self.columns = grown
-        self.columns[:, used : used + len(dofs)] = columns
-        for offset, dof in enumerate(dofs):
-            self.slot[dof] = used + offset
+                grown[:used] = self.rows[:used]
+            self.rows = grown
+        self.rows[used : used + count] = rows
+        self.slot[dofs] = np.arange(used, used + count)
+        self.used = used + count
 
 
 @dataclass(frozen=True)
@@ -287,7 +296,7 @@ class Implicit:
             contact_force = contact(context)
             touched = np.flatnonzero(contact_force)
             if touched.size:
-                w += fac.response(touched, hth) @ contact_force[touched]
+                w += fac.respond(touched, contact_force[touched], hth)
         if fac.fixed.size:
             reactions = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
             if contact_force is not None:
