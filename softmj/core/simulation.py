@@ -162,22 +162,24 @@ class Simulation:
         """Raise DivergenceError if `state` is not finite or its displacement runs away."""
         for quantity in ("u", "v", "zeta"):
             if not math.isfinite(float(getattr(state, quantity).sum())):
-                raise self.divergence(state, quantity, "is not finite")
+                raise self.divergence(state.step, state.t, quantity, "is not finite")
         if state.u.size and np.abs(state.u).max() > self._runaway:
-            raise self.divergence(state, "u", f"exceeds {self._runaway:.3g} m")
+            raise self.divergence(state.step, state.t, "u", f"exceeds {self._runaway:.3g} m")
 
-    def runaway_check(self, state: State, quantity: str, values: np.ndarray, scale: float) -> None:
-        """Raise DivergenceError if `values` (e.g. a velocity times dt [m]) is not finite or
-        exceeds the runaway size; for checks inside a step."""
+    def runaway_check(
+        self, step: int, t: float, quantity: str, values: np.ndarray, scale: float
+    ) -> None:
+        """Raise DivergenceError naming step `step` at time t [s] if `values` (e.g. a velocity
+        times dt [m]) is not finite or exceeds the runaway size; for checks inside a step."""
         if not math.isfinite(float(values.sum())):
-            raise self.divergence(state, quantity, "is not finite")
+            raise self.divergence(step, t, quantity, "is not finite")
         if values.size and scale * np.abs(values).max() > self._runaway:
-            raise self.divergence(state, quantity, f"moves more than {self._runaway:.3g} m")
+            raise self.divergence(step, t, quantity, f"moves more than {self._runaway:.3g} m")
 
-    def divergence(self, state: State, quantity: str, what: str) -> DivergenceError:
-        """The error naming this body, the step and the quantity that diverged."""
+    def divergence(self, step: int, t: float, quantity: str, what: str) -> DivergenceError:
+        """The error naming this body, the step (ending at time t [s]) and the quantity."""
         return DivergenceError(
-            f"body {self.body.name!r} diverged at step {state.step} (t={state.t:.6g} s): "
+            f"body {self.body.name!r} diverged at step {step} (t={t:.6g} s): "
             f"{quantity} {what}; try a smaller dt or the implicit integrator"
         )
 

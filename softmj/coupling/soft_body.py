@@ -150,5 +150,10 @@ class SoftBody:
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
         (checked before the contact solve, which would overflow on it)."""
-        ahead = context.state.evolve(t=context.t0 + context.dt, step=context.state.step + 1)
-        self.sim.runaway_check(ahead, "free velocity w", context.w_free, context.dt)
+        self.sim.runaway_check(
+            context.state.step + 1,
+            context.t0 + context.dt,
+            "free velocity w",
+            context.w_free,
+            context.dt,
+        )
