@@ -15,6 +15,7 @@ off so the evidence stays. Unknown names raise `CouplingError` listing the valid
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ _DIVERGENCE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADQACC,
 )
+_DIVERGENCE_INDEX = np.array([int(w) for w in _DIVERGENCE_WARNINGS])
 _OBJECTS = {
     "body": mujoco.mjtObj.mjOBJ_BODY,
     "geom": mujoco.mjtObj.mjOBJ_GEOM,
@@ -289,7 +291,7 @@ class MujocoSide:
         value); rows of bodies softmj never touches keep whatever the user put there.
         """
         wrenches = np.asarray(wrenches, float)
-        if not np.all(np.isfinite(wrenches)):
+        if not math.isfinite(float(wrenches.sum())):
             bad = np.flatnonzero(~np.isfinite(wrenches).all(axis=1)).tolist()
             raise DivergenceError(
                 f"non-finite wrench on MuJoCo bodies {bad} at coupling step {step}; nothing "
@@ -331,6 +333,9 @@ class MujocoSide:
 
     def _check(self, step: int, sub: int, t_before: float) -> None:
         d, m = self.data, self.model
+        finite = math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum()))
+        if finite and d.time >= t_before and not d.warning.number[_DIVERGENCE_INDEX].any():
+            return
         problems = []
         for warning in _DIVERGENCE_WARNINGS:
             stat = d.warning[int(warning)]
@@ -340,7 +345,7 @@ class MujocoSide:
                     f"{warning.name.removeprefix('mjWARN_')} at dof {dof}{self._joint_of(dof)}"
                 )
                 stat.number = 0
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if not finite:
             problems.append("non-finite qpos/qvel")
         if d.time < t_before:
             problems.append(f"time went back from {t_before:.6g} s to {d.time:.6g} s (reset)")
