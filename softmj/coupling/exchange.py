@@ -4,11 +4,12 @@ Each contact force f_i on soft node i (at p_i after the step) and each grasp mul
 mapped to the world by the body's placement and attributed to the MuJoCo body of its geom;
 that body receives the exact opposite as a wrench about its centre of mass,
 [-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off. The sums over
-the forces of each MuJoCo body are one vectorized reduction (no loop over contacts).
+the forces of each MuJoCo body are one compiled pass over the forces (numba), in their order.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
@@ -17,15 +18,28 @@ from softmj.coupling.record import BodyStep, Exchange
 from softmj.coupling.soft_body import SoftBody
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a x b for (n, 3) arrays."""
-    return np.column_stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ]
-    )
+@numba.njit(cache=True)
+def _wrench_sums(
+    points: np.ndarray, forces: np.ndarray, owners: np.ndarray, centres: np.ndarray
+) -> np.ndarray:
+    """Per body b of `centres` (nbody, 3): [sum f_i, sum (p_i - centres[b]) x f_i] over the
+    forces (m, 3) at points (m, 3) with owners[i] = b, shape (nbody, 6)."""
+    sums = np.zeros((centres.shape[0], 6))
+    for i in range(forces.shape[0]):
+        b = owners[i]
+        fx, fy, fz = forces[i, 0], forces[i, 1], forces[i, 2]
+        rx, ry, rz = (
+            points[i, 0] - centres[b, 0],
+            points[i, 1] - centres[b, 1],
+            points[i, 2] - centres[b, 2],
+        )
+        sums[b, 0] += fx
+        sums[b, 1] += fy
+        sums[b, 2] += fz
+        sums[b, 3] += ry * fz - rz * fy
+        sums[b, 4] += rz * fx - rx * fz
+        sums[b, 5] += rx * fy - ry * fx
+    return sums
 
 
 def body_step(
@@ -91,18 +105,17 @@ def body_step(
         u=state.u.copy() if record_state else None,
         contact_total=placement.vectors_to_world(total[None, :])[0],
     )
-    owners = np.concatenate([contact_bodies, grasp_bodies])
+    if grasp_bodies.size:
+        owners = np.concatenate([contact_bodies, grasp_bodies])
+        points = np.concatenate([contact_points, grasp_points])
+        on_soft = np.concatenate([contact_forces, grasp_forces])
+    else:
+        owners, points, on_soft = contact_bodies, contact_points, contact_forces
     if owners.size == 0:
         return step
-    points = np.concatenate([contact_points, grasp_points])
-    on_soft = np.concatenate([contact_forces, grasp_forces])
-    # [force, torque about xipos] on the soft body from each MuJoCo body: one bincount
-    # over (owner, component), summing in the order of the forces.
-    terms = np.hstack([on_soft, _cross(points - xipos[owners], on_soft)])
-    n_bodies = xipos.shape[0]
-    index = (owners[:, None] * 6 + np.arange(6)).ravel()
-    wrench = np.bincount(index, terms.ravel(), minlength=6 * n_bodies).reshape(n_bodies, 6)
-    for b in np.flatnonzero(np.bincount(owners, minlength=n_bodies)).tolist():
+    # [force, torque about xipos] on the soft body from each MuJoCo body
+    wrench = _wrench_sums(points, on_soft, owners, xipos)
+    for b in np.unique(owners).tolist():
         received = wrench[b]
         step.exchanges.append(
             Exchange(
