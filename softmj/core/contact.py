@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from softmj.core.delassus import HELD_COMPLIANCE, Delassus, local_delassus
@@ -107,6 +108,33 @@ class ContactSet:
         set_(self, "obstacle", obstacle)
 
     @classmethod
+    def trusted(
+        cls,
+        *,
+        nodes: np.ndarray,
+        normal: np.ndarray,
+        gap: np.ndarray,
+        obstacle_velocity: np.ndarray,
+        friction: np.ndarray,
+        obstacle: np.ndarray,
+    ) -> ContactSet:
+        """A set from arrays already of the right dtype, shape and values, as detection
+        builds them from finite poses and states (int64 nodes and obstacles, float64 unit
+        normals): taken as they are, without the constructor's checks and copies."""
+        contacts = object.__new__(cls)
+        set_ = object.__setattr__
+        for name, value in (
+            ("nodes", nodes),
+            ("normal", normal),
+            ("gap", gap),
+            ("obstacle_velocity", obstacle_velocity),
+            ("friction", friction),
+            ("obstacle", obstacle),
+        ):
+            set_(contacts, name, value)
+        return contacts
+
+    @classmethod
     def empty(cls, dim: int) -> ContactSet:
         zeros = np.zeros(0)
         return cls(
@@ -174,29 +202,40 @@ def candidates(gaps: np.ndarray, margin: float) -> np.ndarray:
     return np.flatnonzero(np.asarray(gaps) < margin)
 
 
+@numba.njit(cache=True)
+def _frames(normal: np.ndarray) -> np.ndarray:
+    c, dim = normal.shape
+    frames = np.empty((c, dim, dim))
+    for i in range(c):
+        x, y = normal[i, 0], normal[i, 1]
+        frames[i, 0] = normal[i]
+        if dim == 2:
+            frames[i, 1, 0], frames[i, 1, 1] = -y, x
+            continue
+        z = normal[i, 2]
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax <= ay and ax <= az:  # n x e_0
+            t0, t1, t2 = 0.0, z, -y
+        elif ay <= az:  # n x e_1
+            t0, t1, t2 = -z, 0.0, x
+        else:  # n x e_2
+            t0, t1, t2 = y, -x, 0.0
+        length = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        t0, t1, t2 = t0 / length, t1 / length, t2 / length
+        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = t0, t1, t2
+        frames[i, 2, 0] = y * t2 - z * t1
+        frames[i, 2, 1] = z * t0 - x * t2
+        frames[i, 2, 2] = x * t1 - y * t0
+    return frames
+
+
 def contact_frames(normal: np.ndarray) -> np.ndarray:
     """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D, shape (c, dim, dim).
 
-    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component, t2 = n x t1.
+    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component (the first on a
+    tie), t2 = n x t1.
     """
-    c, dim = normal.shape
-    frames = np.empty((c, dim, dim))
-    frames[:, 0] = normal
-    if dim == 2:
-        frames[:, 1, 0], frames[:, 1, 1] = -normal[:, 1], normal[:, 0]
-        return frames
-    x, y, z = normal[:, 0], normal[:, 1], normal[:, 2]
-    crossed = np.zeros((3, c, 3))  # n x e_0 = (0, z, -y), n x e_1 = (-z, 0, x), n x e_2
-    crossed[0, :, 1], crossed[0, :, 2] = z, -y
-    crossed[1, :, 0], crossed[1, :, 2] = -z, x
-    crossed[2, :, 0], crossed[2, :, 1] = y, -x
-    t1 = crossed[np.argmin(np.abs(normal), axis=1), np.arange(c)]
-    t1 /= np.sqrt(np.einsum("ij,ij->i", t1, t1))[:, None]
-    frames[:, 1] = t1
-    frames[:, 2, 0] = y * t1[:, 2] - z * t1[:, 1]
-    frames[:, 2, 1] = z * t1[:, 0] - x * t1[:, 2]
-    frames[:, 2, 2] = x * t1[:, 1] - y * t1[:, 0]
-    return frames
+    return _frames(np.ascontiguousarray(normal, dtype=float))
 
 
 def _problem(
