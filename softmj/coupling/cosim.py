@@ -345,7 +345,7 @@ class CoSimulation:
             raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
         forces = solved.get("forces", np.zeros((0, dim)))
         nodal = solved.get("force", np.zeros(soft.spec.body.n_dofs))
-        if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(nodal))):
+        if not math.isfinite(float(forces.sum()) + float(nodal.sum())):
             raise DivergenceError(
                 f"soft body {soft.name!r}: non-finite contact force at step {new.step} "
                 f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
