@@ -1,4 +1,4 @@
-"""Signed distance to MuJoCo's primitive shapes in their local frame, vectorized over points.
+"""Signed distance to MuJoCo's primitive shapes in their local frame.
 
 Conventions are MuJoCo's: a plane is z = 0 with normal +z (its size only sets rendering); a
 sphere has radius size[0]; a capsule radius size[0] and half-length size[1] along z; a box
@@ -8,13 +8,22 @@ ellipsoid semi-axes size[0..2]. A convex mesh is given by its vertices (`convex_
 Every function returns `(distance, normal)`: distance [m], negative inside, shape (n,), and the
 outward unit normal of the closest surface point, shape (n, 3). All are exact except the
 ellipsoid (see `ellipsoid_distance`). Points in a tie (the centre of a sphere or box, the axis
-of a cylinder) get one valid choice.
+of a cylinder) get one valid choice, each function's docstring says which; a NaN coordinate
+gives a NaN distance.
+
+The primitives are compiled (numba): `point_distance` is the one implementation of each formula,
+for one point and a kind code (`KIND_CODES`), so that the contact search
+(softmj.coupling.detect) calls it inside its own compiled loop over (geom, node) pairs, where
+per-call numpy overhead dominated; the public functions loop it over points and take scalar or
+per-point sizes. Convex hulls are rare and stay numpy.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
@@ -22,6 +31,10 @@ from softmj.errors import CouplingError
 
 #: Primitive kinds `signed_distance` knows; "convex" needs vertices.
 KINDS = ("plane", "sphere", "capsule", "box", "cylinder", "ellipsoid", "convex")
+
+#: Integer code of each kind for the compiled kernels: its index in `KINDS`.
+KIND_CODES = {kind: code for code, kind in enumerate(KINDS)}
+PLANE, SPHERE, CAPSULE, BOX, CYLINDER, ELLIPSOID, CONVEX = range(len(KINDS))
 
 #: Entries of `size` each kind uses (all must be > 0).
 SIZE_ENTRIES = {"plane": 0, "sphere": 1, "capsule": 2, "box": 3, "cylinder": 2, "ellipsoid": 3}
@@ -32,19 +45,6 @@ def _points(points: object, name: str = "points") -> np.ndarray:
     if array.ndim != 2 or array.shape[1] != 3:
         raise CouplingError(f"{name} must have shape (n, 3), got {array.shape}")
     return array
-
-
-def _sign(x: np.ndarray) -> np.ndarray:
-    """+1 for x >= 0, -1 otherwise (a sign that never returns 0)."""
-    return np.where(x >= 0.0, 1.0, -1.0)
-
-
-def _unit(vectors: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows normalized, `fallback` (3,) where a row is zero; also returns the norms."""
-    norms = np.linalg.norm(vectors, axis=1)
-    ok = norms > 0.0
-    safe = np.where(ok, norms, 1.0)[:, None]
-    return np.where(ok[:, None], vectors / safe, fallback), norms
 
 
 def check_size(kind: str, size: object) -> np.ndarray:
@@ -68,67 +68,195 @@ def check_size(kind: str, size: object) -> np.ndarray:
     return array
 
 
+# Compiled kernels: one point, returning (distance, nx, ny, nz) -----------------------------
+
+
+@numba.njit(cache=True)
+def _sign(x: float) -> float:
+    """+1 for x >= 0, -1 otherwise (a sign that never returns 0)."""
+    return 1.0 if x >= 0.0 else -1.0
+
+
+@numba.njit(cache=True)
+def _positive(x: float) -> float:
+    """max(x, 0), NaN kept (as np.maximum)."""
+    return 0.0 if x <= 0.0 else x
+
+
+@numba.njit(cache=True)
+def _sphere(radius: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """|p| - r, normal p / |p| (+z at the centre)."""
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm != 0.0:
+        return norm - radius, x / norm, y / norm, z / norm
+    return norm - radius, 0.0, 0.0, 1.0
+
+
+@numba.njit(cache=True)
+def _capsule(
+    radius: float, half_length: float, x: float, y: float, z: float
+) -> tuple[float, float, float, float]:
+    """Distance to the segment z in [-half_length, half_length] minus the radius (+x on it)."""
+    w = z - min(max(z, -half_length), half_length)
+    norm = math.sqrt(x * x + y * y + w * w)
+    if norm != 0.0:
+        return norm - radius, x / norm, y / norm, w / norm
+    return norm - radius, 1.0, 0.0, 0.0
+
+
+@numba.njit(cache=True)
+def _box(
+    hx: float, hy: float, hz: float, x: float, y: float, z: float
+) -> tuple[float, float, float, float]:
+    """Exact box SDF: |max(q, 0)| outside, max(q) inside, q = |p| - half.
+
+    Inside, the normal is that of the first face reaching max(q), sign +1 for a coordinate >= 0.
+    """
+    qx, qy, qz = abs(x) - hx, abs(y) - hy, abs(z) - hz
+    ox, oy, oz = _positive(qx), _positive(qy), _positive(qz)
+    norm = math.sqrt(ox * ox + oy * oy + oz * oz)
+    if norm != 0.0:
+        return norm, _sign(x) * ox / norm, _sign(y) * oy / norm, _sign(z) * oz / norm
+    if qx >= qy and qx >= qz:
+        return qx, _sign(x), 0.0, 0.0
+    if qy >= qz:
+        return qy, 0.0, _sign(y), 0.0
+    return qz, 0.0, 0.0, _sign(z)
+
+
+@numba.njit(cache=True)
+def _cylinder(
+    radius: float, half_height: float, x: float, y: float, z: float
+) -> tuple[float, float, float, float]:
+    """Exact cylinder SDF on q = (rho - r, |z| - h), rho the distance to the z axis.
+
+    The radial direction on the axis is +x; inside, the side wins a tie with a cap.
+    """
+    rho = math.sqrt(x * x + y * y)
+    rx, ry = (x / rho, y / rho) if rho > 0.0 else (1.0, 0.0)
+    q0, q1 = rho - radius, abs(z) - half_height
+    o0, o1 = _positive(q0), _positive(q1)
+    norm = math.sqrt(o0 * o0 + o1 * o1)
+    if norm != 0.0:
+        return norm, o0 * rx / norm, o0 * ry / norm, o1 * _sign(z) / norm
+    if q0 >= q1:
+        return q0, rx, ry, 0.0
+    return q1, 0.0, 0.0, _sign(z)
+
+
+@numba.njit(cache=True)
+def _ellipsoid(
+    a: float, b: float, c: float, x: float, y: float, z: float
+) -> tuple[float, float, float, float]:
+    """Approximate ellipsoid SDF k0 (k0 - 1) / k1 (see `ellipsoid_distance`)."""
+    sx, sy, sz = x / a, y / b, z / c
+    k0 = math.sqrt(sx * sx + sy * sy + sz * sz)
+    gx, gy, gz = x / (a * a), y / (b * b), z / (c * c)
+    k1 = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if k1 != 0.0:
+        return k0 * (k0 - 1.0) / k1, gx / k1, gy / k1, gz / k1
+    if a <= b and a <= c:
+        return -a, 1.0, 0.0, 0.0
+    if b <= c:
+        return -b, 0.0, 1.0, 0.0
+    return -c, 0.0, 0.0, 1.0
+
+
+@numba.njit(cache=True)
+def point_distance(
+    kind: int, s0: float, s1: float, s2: float, x: float, y: float, z: float
+) -> tuple[float, float, float, float]:
+    """Signed distance and outward normal (distance, nx, ny, nz) of the local point (x, y, z)
+    to the primitive `kind` (a `KIND_CODES` value, not CONVEX) of MuJoCo size (s0, s1, s2).
+
+    Compiled; callable from other numba kernels. An unknown code gives NaN.
+    """
+    if kind == PLANE:
+        return z, 0.0, 0.0, 1.0
+    if kind == SPHERE:
+        return _sphere(s0, x, y, z)
+    if kind == CAPSULE:
+        return _capsule(s0, s1, x, y, z)
+    if kind == BOX:
+        return _box(s0, s1, s2, x, y, z)
+    if kind == CYLINDER:
+        return _cylinder(s0, s1, x, y, z)
+    if kind == ELLIPSOID:
+        return _ellipsoid(s0, s1, s2, x, y, z)
+    return np.nan, np.nan, np.nan, np.nan
+
+
+@numba.njit(cache=True)
+def _distances(kind: int, sizes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`point_distance` over points (n, 3); sizes (1, 3) for all points or (n, 3) per point."""
+    n = points.shape[0]
+    per_point = sizes.shape[0] > 1
+    distance = np.empty(n)
+    normal = np.empty((n, 3))
+    for i in range(n):
+        j = i if per_point else 0
+        distance[i], normal[i, 0], normal[i, 1], normal[i, 2] = point_distance(
+            kind, sizes[j, 0], sizes[j, 1], sizes[j, 2], points[i, 0], points[i, 1], points[i, 2]
+        )
+    return distance, normal
+
+
+def _evaluate(kind: int, size: object, points: object) -> tuple[np.ndarray, np.ndarray]:
+    """`_distances` of points (n, 3) with `size` (3,) for all points or (n, 3) per point."""
+    points = np.ascontiguousarray(_points(points))
+    size = np.asarray(size, dtype=float)
+    sizes = np.empty((len(points) if size.ndim > 1 else 1, 3))
+    sizes[:] = size
+    return _distances(kind, sizes, points)
+
+
+def _entries(*entries: float | np.ndarray) -> np.ndarray:
+    """Size entries, each a scalar or per-point (n,), as a size (3,) or (n, 3) (zero-padded)."""
+    columns = np.broadcast_arrays(*(np.asarray(e, dtype=float) for e in entries))
+    size = np.zeros((*columns[0].shape, 3))
+    for j, column in enumerate(columns):
+        size[..., j] = column
+    return size
+
+
 def plane_distance(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The infinite plane z = 0: distance z, normal +z."""
-    normal = np.zeros_like(points)
-    normal[:, 2] = 1.0
-    return points[:, 2].copy(), normal
+    return _evaluate(PLANE, np.zeros(3), points)
 
 
-def sphere_distance(radius: float, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """|p| - r, normal p / |p| (+z at the centre)."""
-    normal, norms = _unit(points, np.array([0.0, 0.0, 1.0]))
-    return norms - radius, normal
+def sphere_distance(
+    radius: float | np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """|p| - r, normal p / |p| (+z at the centre); `radius` scalar or per point (n,)."""
+    return _evaluate(SPHERE, _entries(radius), points)
 
 
 def capsule_distance(
-    radius: float, half_length: float, points: np.ndarray
+    radius: float | np.ndarray, half_length: float | np.ndarray, points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Distance to the segment z in [-half_length, half_length] minus the radius."""
-    axis_point = np.zeros_like(points)
-    axis_point[:, 2] = np.clip(points[:, 2], -half_length, half_length)
-    normal, norms = _unit(points - axis_point, np.array([1.0, 0.0, 0.0]))
-    return norms - radius, normal
+    """Distance to the segment z in [-half_length, half_length] minus the radius (normal +x on
+    the segment); sizes scalar or per point (n,)."""
+    return _evaluate(CAPSULE, _entries(radius, half_length), points)
 
 
 def box_distance(half: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact box SDF: |max(q, 0)| outside, max(q) inside, q = |p| - half."""
-    q = np.abs(points) - half
-    outside = np.maximum(q, 0.0)
-    norm_out = np.linalg.norm(outside, axis=1)
-    is_out = norm_out > 0.0
-    face = np.argmax(q, axis=1)
-    rows = np.arange(len(points))
-    distance = np.where(is_out, norm_out, q[rows, face])
-    inside_normal = np.zeros_like(points)
-    inside_normal[rows, face] = _sign(points[rows, face])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        outside_normal = _sign(points) * outside / np.where(is_out, norm_out, 1.0)[:, None]
-    return distance, np.where(is_out[:, None], outside_normal, inside_normal)
+    """Exact box SDF: |max(q, 0)| outside, max(q) inside, q = |p| - half; `half` (3,) or per
+    point (n, 3). Inside, the first face reaching max(q), its sign +1 for a coordinate >= 0."""
+    return _evaluate(BOX, half, points)
 
 
 def cylinder_distance(
-    radius: float, half_height: float, points: np.ndarray
+    radius: float | np.ndarray, half_height: float | np.ndarray, points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact cylinder SDF on q = (rho - r, |z| - h), rho the distance to the z axis."""
-    radial, rho = _unit(
-        np.column_stack([points[:, :2], np.zeros(len(points))]), np.array([1.0, 0.0, 0.0])
-    )
-    q = np.column_stack([rho - radius, np.abs(points[:, 2]) - half_height])
-    outside = np.maximum(q, 0.0)
-    norm_out = np.linalg.norm(outside, axis=1)
-    is_out = norm_out > 0.0
-    axial = np.zeros_like(points)
-    axial[:, 2] = _sign(points[:, 2])
-    safe = np.where(is_out, norm_out, 1.0)[:, None]
-    outside_normal = (outside[:, :1] * radial + outside[:, 1:] * axial) / safe
-    inside_normal = np.where((q[:, 0] >= q[:, 1])[:, None], radial, axial)
-    distance = np.where(is_out, norm_out, q.max(axis=1))
-    return distance, np.where(is_out[:, None], outside_normal, inside_normal)
+    """Exact cylinder SDF on q = (rho - r, |z| - h), rho the distance to the z axis; sizes
+    scalar or per point (n,). On the axis the radial direction is +x; inside, a tie between
+    side and cap takes the side."""
+    return _evaluate(CYLINDER, _entries(radius, half_height), points)
 
 
 def ellipsoid_distance(semi_axes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Approximate ellipsoid SDF: d = k0 (k0 - 1) / k1, k0 = |p / a|, k1 = |p / a^2|.
+    """Approximate ellipsoid SDF: d = k0 (k0 - 1) / k1, k0 = |p / a|, k1 = |p / a^2|; `semi_axes`
+    (3,) or per point (n, 3).
 
     The normal is the exact direction of the gradient of the ellipsoid function |p / a| at p,
     normalize(p / a^2), which is the exact surface normal for points on the surface.
@@ -140,19 +268,9 @@ def ellipsoid_distance(semi_axes: np.ndarray, points: np.ndarray) -> tuple[np.nd
     outside, the relative error is below 0.2 |d| / min(a) for semi-axes 2:1:1 and below
     0.65 |d| / min(a) for 4:2:1 (0.2 % and 0.65 % at |d| = 0.01 min(a)). Deep inside (|d|
     comparable to min(a)) it overestimates the depth; contacts only use it near the surface.
-    The centre gets d = -min(a) and the normal of the shortest axis.
+    The centre gets d = -min(a) and the normal of the (first) shortest axis.
     """
-    scaled = points / semi_axes
-    k0 = np.linalg.norm(scaled, axis=1)
-    gradient = points / semi_axes**2
-    k1 = np.linalg.norm(gradient, axis=1)
-    centre = k1 == 0.0
-    shortest = np.zeros(3)
-    shortest[np.argmin(semi_axes)] = 1.0
-    normal, _ = _unit(gradient, shortest)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        distance = np.where(centre, -semi_axes.min(), k0 * (k0 - 1.0) / np.where(centre, 1.0, k1))
-    return distance, normal
+    return _evaluate(ELLIPSOID, semi_axes, points)
 
 
 def signed_distance(
@@ -179,17 +297,7 @@ def signed_distance(
             raise CouplingError("shape kind 'convex' needs vertices")
         return convex_hull_distance(vertices, points)
     size = check_size(kind, size)
-    if kind == "plane":
-        return plane_distance(points)
-    if kind == "sphere":
-        return sphere_distance(size[0], points)
-    if kind == "capsule":
-        return capsule_distance(size[0], size[1], points)
-    if kind == "box":
-        return box_distance(size, points)
-    if kind == "cylinder":
-        return cylinder_distance(size[0], size[1], points)
-    return ellipsoid_distance(size, points)
+    return _evaluate(KIND_CODES[kind], size, points)
 
 
 # Convex meshes -------------------------------------------------------------------------------

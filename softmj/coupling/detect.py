@@ -14,31 +14,32 @@ box itself, the box around a sphere, capsule, cylinder or mesh hull, the half-sp
 plane; for an ellipsoid, whose distance is approximate far away, its bounding sphere) are
 tested, which never drops a node closer than margin_g to the shape.
 
-The work is vectorized over (geom, node) pairs: one frame change and one box test for all
-geoms, one signed-distance call per shape kind (geoms of a kind with different sizes are
-evaluated together; ellipsoids and meshes one geom at a time), then the normals, surface
-velocities and frictions of all hits at once. What does not change between steps (kinds,
-sizes, bounds, frictions of a geom list) is computed once per list.
+The search is compiled (numba), because per-call numpy overhead dominated it (~60 numpy calls,
+~0.15 ms per body and step for ~150 pairs): one kernel walks the (geom, node) pairs, geom by
+geom in the order of `geoms`, nodes in the order of `nodes`, doing the frame change, the
+pre-filter, the signed distance by the compiled primitives of softmj.core.shapes
+(`point_distance`), the hit test and, per hit, the normal and surface velocity in the body frame
+and the friction. Convex (mesh) geoms are rare: a first kernel lists their pre-filtered pairs,
+`convex_hull_distance` (numpy) measures them, and the main kernel takes those distances in
+order. What does not change between steps (kinds, sizes, bounds, frictions of a geom list) is
+computed once per list. numba's cache keys a kernel on its own file only: after editing the
+primitives in shapes.py, delete the cached kernels of this module (its __pycache__/*.nbi,
+*.nbc), or they keep the old formulas (tests/test_detect_kernels.py would then fail).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
-from softmj.core.shapes import (
-    box_distance,
-    capsule_distance,
-    convex_hull_distance,
-    cylinder_distance,
-    ellipsoid_distance,
-    plane_distance,
-    sphere_distance,
-)
+from softmj.core.shapes import CONVEX, ELLIPSOID, KIND_CODES, convex_hull_distance, point_distance
 from softmj.coupling.mujoco_side import GeomInfo
 from softmj.coupling.placement import Placement
+from softmj.errors import CouplingError
 
 #: In 2D, drop candidates whose normal keeps less than this fraction in the body's plane.
 MIN_IN_PLANE = 0.5
@@ -61,40 +62,32 @@ class GeomState:
     rbound: float
 
 
-#: Shape kinds whose distance function takes per-point sizes (so one call serves many geoms).
-_BATCHED = {
-    "plane": lambda size, points: plane_distance(points),
-    "sphere": lambda size, points: sphere_distance(size[:, 0], points),
-    "capsule": lambda size, points: capsule_distance(size[:, 0], size[:, 1], points),
-    "box": lambda size, points: box_distance(size, points),
-    "cylinder": lambda size, points: cylinder_distance(size[:, 0], size[:, 1], points),
-}
-
-
 @dataclass(frozen=True)
 class GeomTable:
     """The fixed data of a list of geoms, as arrays (built once per list, see `geom_table`).
 
     Attributes:
         geoms: the geoms. ids, bodies: MuJoCo geom and body ids, shape (g,).
+        kinds: shape kind codes (softmj.core.shapes.KIND_CODES), shape (g,).
         sizes: geom_size [m], shape (g, 3). friction: sliding friction, shape (g,).
-        groups: (kind, slots) per kind present, slots the positions in `geoms` of that kind.
+        lower, upper: corners of a box holding each shape in its frame [m], shape (g, 3).
+        convex: positions in `geoms` of the convex (mesh) geoms, shape (c,).
     """
 
     geoms: tuple[GeomInfo, ...]
     ids: np.ndarray
     bodies: np.ndarray
+    kinds: np.ndarray
     sizes: np.ndarray
     friction: np.ndarray
-    groups: tuple[tuple[str, np.ndarray], ...]
-    group_of: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    ellipsoids: np.ndarray
+    convex: np.ndarray
 
 
 def _bounds(geom: GeomInfo) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper corners (3,) of a box holding the geom's shape, in its frame [m]."""
+    """Lower and upper corners (3,) of a box holding the geom's shape, in its frame [m]
+    (unbounded for an ellipsoid, which is pre-filtered by its bounding sphere instead)."""
     r, h = geom.size[0], geom.size[1]
     inf = np.inf
     if geom.kind == "plane":
@@ -114,24 +107,17 @@ def _bounds(geom: GeomInfo) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _table(geoms: tuple[GeomInfo, ...]) -> GeomTable:
-    kinds = [geom.kind for geom in geoms]
     bounds = [_bounds(geom) for geom in geoms]
-    present = list(dict.fromkeys(kinds))
-    groups = tuple(
-        (kind, np.array([i for i, k in enumerate(kinds) if k == kind], dtype=np.int64))
-        for kind in present
-    )
     return GeomTable(
         geoms,
         np.array([geom.id for geom in geoms], dtype=np.int64),
         np.array([geom.body for geom in geoms], dtype=np.int64),
+        np.array([KIND_CODES[geom.kind] for geom in geoms], dtype=np.int64),
         np.array([geom.size for geom in geoms], dtype=float).reshape(-1, 3),
         np.array([geom.friction for geom in geoms], dtype=float),
-        groups,
-        np.array([present.index(kind) for kind in kinds], dtype=np.int64),
         np.array([b[0] for b in bounds]).reshape(-1, 3),
         np.array([b[1] for b in bounds]).reshape(-1, 3),
-        np.array([i for i, kind in enumerate(kinds) if kind == "ellipsoid"], dtype=np.int64),
+        np.array([i for i, geom in enumerate(geoms) if geom.kind == "convex"], dtype=np.int64),
     )
 
 
@@ -152,15 +138,151 @@ def geom_table(geoms: list[GeomInfo] | tuple[GeomInfo, ...]) -> GeomTable:
     return table
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a x b for (n, 3) arrays."""
-    return np.column_stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ]
+# Compiled kernels ----------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _pairs(body, shapes, motion):
+    """Every (geom, node) pair: the node's offset from the geom origin (world axes) and its
+    local coordinates (geom axes), each (g, k, 3); whether it is near, (g, k): within reach of
+    the box holding the shape (of the bounding sphere for an ellipsoid); and the reach (g,).
+
+    body: (positions (n, dim), velocities (n, dim), nodes (k,), placement origin (3,) and frame
+    (3, dim)); shapes: (kinds, sizes, lower, upper, friction) of `GeomTable`; motion: (position
+    (g, 3), rotation (g, 3, 3), linear (g, 3), angular (g, 3), rbound (g,), margin, dt).
+    """
+    positions, velocities, nodes, origin, frame = body
+    kinds, _, lower, upper, _ = shapes
+    position, rotation, linear, angular, rbound, margin, dt = motion
+    g_count, k, dim = kinds.size, nodes.size, frame.shape[1]
+    world = np.empty((k, 3))
+    fastest = 0.0
+    for a in range(k):
+        node = nodes[a]
+        if not -positions.shape[0] <= node < positions.shape[0]:
+            raise IndexError("a contact node index is out of range")
+        for i in range(3):
+            along = 0.0
+            for j in range(dim):
+                along += positions[node, j] * frame[i, j]
+            world[a, i] = origin[i] + along
+        square = 0.0
+        for j in range(dim):
+            square += velocities[node, j] * velocities[node, j]
+        if square > fastest or square != square:  # a NaN speed stays NaN (no candidates)
+            fastest = square
+    speed = math.sqrt(fastest)
+    reach = np.empty(g_count)
+    offset = np.empty((g_count, k, 3))
+    local = np.empty((g_count, k, 3))
+    near = np.empty((g_count, k), np.bool_)
+    for g in range(g_count):
+        lin = math.sqrt(linear[g, 0] ** 2 + linear[g, 1] ** 2 + linear[g, 2] ** 2)
+        ang = math.sqrt(angular[g, 0] ** 2 + angular[g, 1] ** 2 + angular[g, 2] ** 2)
+        r = reach[g] = margin + 2.0 * dt * (lin + ang * rbound[g] + speed)
+        radius = rbound[g] + r
+        for a in range(k):
+            for i in range(3):
+                offset[g, a, i] = world[a, i] - position[g, i]
+            ox, oy, oz = offset[g, a, 0], offset[g, a, 1], offset[g, a, 2]
+            inside = True
+            for i in range(3):
+                x = ox * rotation[g, 0, i] + oy * rotation[g, 1, i] + oz * rotation[g, 2, i]
+                local[g, a, i] = x
+                inside = inside and x >= lower[g, i] - r and x <= upper[g, i] + r
+            if kinds[g] == ELLIPSOID:
+                inside = ox * ox + oy * oy + oz * oz < radius * radius
+            near[g, a] = inside
+    return offset, local, near, reach
+
+
+@numba.njit(cache=True)
+def _convex_pairs(body, shapes, motion):
+    """The near (geom, node) pairs of the convex geoms, in the order `_candidates` meets them:
+    geom slots (p,) and local points (p, 3); and the reach of each geom (g,)."""
+    _, local, near, reach = _pairs(body, shapes, motion)
+    kinds = shapes[0]
+    g_count, k = near.shape
+    slots = np.empty(g_count * k, np.int64)
+    points = np.empty((g_count * k, 3))
+    p = 0
+    for g in range(g_count):
+        for a in range(k):
+            if kinds[g] == CONVEX and near[g, a]:
+                slots[p] = g
+                points[p] = local[g, a]
+                p += 1
+    return slots[:p], points[:p], reach
+
+
+@numba.njit(cache=True)
+def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, convex_normal):
+    """The contact candidates, as the ContactSet fields (nodes, normal, gap, obstacle_velocity,
+    friction, obstacle); convex pairs take their distances and local normals, in order, from
+    `convex_gap` (p,) and `convex_normal` (p, 3) (see `_convex_pairs`)."""
+    offset, local, near, reach = _pairs(body, shapes, motion)
+    nodes, frame = body[2], body[4]
+    kinds, sizes, _, _, geom_friction = shapes
+    rotation, linear, angular = motion[1], motion[2], motion[3]
+    g_count, k, dim = kinds.size, nodes.size, frame.shape[1]
+    most = g_count * k
+    out_nodes = np.empty(most, np.int64)
+    out_normal = np.empty((most, dim))
+    out_gap = np.empty(most)
+    out_velocity = np.empty((most, dim))
+    out_friction = np.empty(most)
+    out_obstacle = np.empty(most, np.int64)
+    m = p = 0
+    for g in range(g_count):
+        kind, reach_g = kinds[g], reach[g]
+        mu = max(geom_friction[g], body_friction)
+        for a in range(k):
+            if not near[g, a]:
+                continue
+            if kind == CONVEX:
+                gap = convex_gap[p]
+                nx, ny, nz = convex_normal[p, 0], convex_normal[p, 1], convex_normal[p, 2]
+                p += 1
+            else:
+                x, y, z = local[g, a, 0], local[g, a, 1], local[g, a, 2]
+                gap, nx, ny, nz = point_distance(
+                    kind, sizes[g, 0], sizes[g, 1], sizes[g, 2], x, y, z
+                )
+            if not gap < reach_g:
+                continue
+            ox, oy, oz = offset[g, a, 0], offset[g, a, 1], offset[g, a, 2]
+            wx = rotation[g, 0, 0] * nx + rotation[g, 0, 1] * ny + rotation[g, 0, 2] * nz
+            wy = rotation[g, 1, 0] * nx + rotation[g, 1, 1] * ny + rotation[g, 1, 2] * nz
+            wz = rotation[g, 2, 0] * nx + rotation[g, 2, 1] * ny + rotation[g, 2, 2] * nz
+            vx = linear[g, 0] + (angular[g, 1] * oz - angular[g, 2] * oy)
+            vy = linear[g, 1] + (angular[g, 2] * ox - angular[g, 0] * oz)
+            vz = linear[g, 2] + (angular[g, 0] * oy - angular[g, 1] * ox)
+            for j in range(dim):  # to the body frame: v @ frame
+                out_normal[m, j] = wx * frame[0, j] + wy * frame[1, j] + wz * frame[2, j]
+                out_velocity[m, j] = vx * frame[0, j] + vy * frame[1, j] + vz * frame[2, j]
+            if dim == 2:
+                length = math.sqrt(out_normal[m, 0] ** 2 + out_normal[m, 1] ** 2)
+                if not length >= min_in_plane:
+                    continue
+                out_normal[m, 0] /= length
+                out_normal[m, 1] /= length
+            out_nodes[m] = nodes[a]
+            out_gap[m] = gap
+            out_friction[m] = mu
+            out_obstacle[m] = g
+            m += 1
+    return (
+        out_nodes[:m],
+        out_normal[:m],
+        out_gap[:m],
+        out_velocity[:m],
+        out_friction[:m],
+        out_obstacle[:m],
     )
+
+
+_NO_CONVEX_GAP = np.zeros(0)
+_NO_CONVEX_NORMAL = np.zeros((0, 3))
 
 
 def find_candidates(
@@ -189,84 +311,43 @@ def find_candidates(
 
     They come geom by geom (in the order of `geoms`), nodes in the order of `nodes`.
     """
-    dim = placement.dim
     if nodes.size == 0 or not geoms:
-        return ContactSet.empty(dim)
+        return ContactSet.empty(placement.dim)
+    dim = placement.dim
+    if np.shape(positions)[1:] != (dim,) or np.shape(velocities) != np.shape(positions):
+        raise CouplingError(f"positions and velocities must have shape (n, {dim})")
+    if len(states) != len(geoms):
+        raise CouplingError(f"{len(geoms)} geoms but {len(states)} geom states")
     table = geom_table(geoms)
-    world = placement.to_world(positions[nodes])  # (k, 3)
-    moving = velocities[nodes]
-    speed = float(np.sqrt(np.einsum("ij,ij->i", moving, moving).max()))
-    position = np.array([s.position for s in states], dtype=float)  # (g, 3)
-    rotation = np.array([s.rotation for s in states], dtype=float)  # (g, 3, 3)
-    linear = np.array([s.linear for s in states], dtype=float)
-    angular = np.array([s.angular for s in states], dtype=float)
-    rbound = np.array([s.rbound for s in states], dtype=float)
-    reach = margin + 2.0 * dt * (
-        np.sqrt(np.einsum("gj,gj->g", linear, linear))
-        + np.sqrt(np.einsum("gj,gj->g", angular, angular)) * rbound
-        + speed
+    body = (
+        np.ascontiguousarray(positions, dtype=float),
+        np.ascontiguousarray(velocities, dtype=float),
+        np.ascontiguousarray(nodes, dtype=np.int64),
+        placement.position,
+        placement.frame,
     )
-    # Only the nodes within the reach of a box holding the shape (in its frame) can be
-    # candidates; ellipsoids use their bounding sphere grown by the reach instead.
-    offsets = world[None, :, :] - position[:, None, :]  # (g, k, 3)
-    local_all = np.matmul(offsets, rotation)  # (g, k, 3)
-    grown = reach[:, None, None]
-    near = (
-        (local_all >= table.lower[:, None, :] - grown)
-        & (local_all <= table.upper[:, None, :] + grown)
-    ).all(axis=2)
-    if table.ellipsoids.size:
-        e = table.ellipsoids
-        radius = rbound[e] + reach[e]
-        near[e] = np.einsum("gkj,gkj->gk", offsets[e], offsets[e]) < (radius * radius)[:, None]
-    pair_geom, pair_node = np.nonzero(near)
-    if pair_geom.size == 0:
-        return ContactSet.empty(dim)
-    local = local_all[pair_geom, pair_node]
-    distance = np.empty(pair_geom.size)
-    normal_local = np.empty((pair_geom.size, 3))
-    pair_group = table.group_of[pair_geom] if len(table.groups) > 1 else None
-    for group, (kind, slots) in enumerate(table.groups):
-        if kind in _BATCHED:
-            mine = None if pair_group is None else np.flatnonzero(pair_group == group)
-            points = local if mine is None else local[mine]
-            size = table.sizes[pair_geom if mine is None else pair_geom[mine]]
-            found = _BATCHED[kind](size, points)
-            if mine is None:
-                distance[:], normal_local[:] = found
-            else:
-                distance[mine], normal_local[mine] = found
-            continue
-        for slot in slots.tolist():  # ellipsoids and meshes: one geom at a time
-            mine = np.flatnonzero(pair_geom == slot)
-            geom = table.geoms[slot]
-            if kind == "convex":
-                found = convex_hull_distance(geom.hull, local[mine], exact_below=reach[slot])
-            else:
-                found = ellipsoid_distance(geom.size, local[mine])
-            distance[mine], normal_local[mine] = found
-    hit = np.flatnonzero(distance < reach[pair_geom])
-    if hit.size == 0:
-        return ContactSet.empty(dim)
-    slot, near_node, gap = pair_geom[hit], pair_node[hit], distance[hit]
-    normal = placement.vectors_to_body(np.einsum("mjk,mk->mj", rotation[slot], normal_local[hit]))
-    if dim == 2:
-        length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
-        keep = np.flatnonzero(length >= MIN_IN_PLANE)
-        if keep.size == 0:
-            return ContactSet.empty(dim)
-        if keep.size < hit.size:
-            slot, near_node, gap, normal, length = (
-                x[keep] for x in (slot, near_node, gap, normal, length)
+    shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
+    motion = (
+        np.array([s.position for s in states], dtype=float),
+        np.array([s.rotation for s in states], dtype=float),
+        np.array([s.linear for s in states], dtype=float),
+        np.array([s.angular for s in states], dtype=float),
+        np.array([s.rbound for s in states], dtype=float),
+        float(margin),
+        float(dt),
+    )
+    convex_gap, convex_normal = _NO_CONVEX_GAP, _NO_CONVEX_NORMAL
+    if table.convex.size:
+        slots, local, reach = _convex_pairs(body, shapes, motion)
+        convex_gap, convex_normal = np.empty(slots.size), np.empty((slots.size, 3))
+        for slot in table.convex.tolist():
+            mine = np.flatnonzero(slots == slot)
+            convex_gap[mine], convex_normal[mine] = convex_hull_distance(
+                table.geoms[slot].hull, local[mine], exact_below=reach[slot]
             )
-        normal = normal / length[:, None]
-    velocity = linear[slot] + _cross(angular[slot], offsets[slot, near_node])
-    mu = table.friction if friction is None else np.maximum(table.friction, friction)
-    return ContactSet(
-        nodes=nodes[near_node],
-        normal=normal,
-        gap=gap,
-        obstacle_velocity=placement.vectors_to_body(velocity),
-        friction=mu[slot],
-        obstacle=slot,
+    body_friction = -np.inf if friction is None else float(friction)
+    found = _candidates(
+        body, shapes, motion, body_friction, float(MIN_IN_PLANE), convex_gap, convex_normal
     )
+    names = ("nodes", "normal", "gap", "obstacle_velocity", "friction", "obstacle")
+    return ContactSet(**dict(zip(names, found, strict=True)))

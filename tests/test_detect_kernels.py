@@ -1,0 +1,162 @@
+"""The compiled contact kernels against the definitions they implement.
+
+`find_candidates` (softmj.coupling.detect) must give exactly what its docstring defines, written
+here in plain numpy on top of the public signed distances: speed-grown margin per geom, nodes
+closer than it (ellipsoids: within their grown bounding sphere), normals from the obstacle into
+the body in the core frame (2D: in-plane part renormalized, mostly out-of-plane ones dropped),
+surface velocity v + w x (x - origin), friction max(geom, body), geom by geom then node by node.
+This also guards against a stale numba cache: detect's cached kernels embed the primitives of
+softmj.core.shapes, and numba only re-compiles a kernel when its own file changes.
+
+The primitives' tie rules (centre of a sphere, axis of a capsule or cylinder, interior of a box,
+centre of an ellipsoid) and per-point sizes are checked on the public functions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softmj.core.shapes import (
+    KINDS,
+    Hull,
+    box_distance,
+    capsule_distance,
+    convex_hull_distance,
+    cylinder_distance,
+    ellipsoid_distance,
+    signed_distance,
+    sphere_distance,
+)
+from softmj.coupling.detect import MIN_IN_PLANE, GeomState, find_candidates
+from softmj.coupling.mujoco_side import GeomInfo
+from softmj.coupling.placement import Placement, rotation_about
+
+
+def _geom(rng: np.random.Generator, kind: str, slot: int) -> tuple[GeomInfo, GeomState]:
+    """A random geom of this kind near the origin, turned and moving."""
+    size = rng.uniform(0.01, 0.04, 3)
+    hull = Hull.of(rng.normal(size=(12, 3)) * 0.03) if kind == "convex" else None
+    info = GeomInfo(slot, f"g{slot}", kind, size, float(rng.uniform(0.1, 1.0)), slot, hull)
+    rotation = rotation_about(rng.normal(size=3), rng.uniform(0, np.pi))
+    rbound = {"plane": 0.0, "sphere": size[0], "capsule": size[0] + size[1]}.get(
+        kind, float(np.linalg.norm(size)) if hull is None else 0.1
+    )
+    state = GeomState(
+        rng.normal(size=3) * 0.02, rotation, rng.normal(size=3), rng.normal(size=3) * 5, rbound
+    )
+    return info, state
+
+
+def _expected(placement, positions, velocities, nodes, geoms, states, margin, dt, friction):
+    """`find_candidates` as its docstring defines it, in numpy: (nodes, obstacle, gap, normal,
+    velocity, friction) of the candidates."""
+    world = placement.to_world(positions[nodes])
+    speed = np.linalg.norm(velocities[nodes], axis=1).max()
+    rows = []
+    for slot, (geom, state) in enumerate(zip(geoms, states, strict=True)):
+        reach = margin + 2 * dt * (
+            np.linalg.norm(state.linear) + np.linalg.norm(state.angular) * state.rbound + speed
+        )
+        offset = world - state.position
+        local = offset @ state.rotation
+        if geom.kind == "convex":
+            gap, normal = convex_hull_distance(geom.hull, local)
+        else:
+            gap, normal = signed_distance(geom.kind, geom.size, local)
+        near = gap < reach
+        if geom.kind == "ellipsoid":
+            near &= np.linalg.norm(offset, axis=1) < state.rbound + reach
+        normal = placement.vectors_to_body(normal @ state.rotation.T)
+        if placement.dim == 2:
+            length = np.linalg.norm(normal, axis=1)
+            near &= length >= MIN_IN_PLANE
+            normal = normal / np.maximum(length, 1e-300)[:, None]
+        velocity = placement.vectors_to_body(state.linear + np.cross(state.angular, offset))
+        mu = geom.friction if friction is None else max(geom.friction, friction)
+        for a in np.flatnonzero(near):
+            rows.append((nodes[a], slot, gap[a], normal[a], velocity[a], mu))
+    return [np.array(column) for column in zip(*rows, strict=True)]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_candidates_match_their_definition_for_every_kind(dim: int) -> None:
+    rng = np.random.default_rng(dim)
+    seen = set()
+    for trial in range(60):
+        if dim == 2:
+            placement = Placement.planar(y=rng.normal() * 0.01, angle=rng.uniform(-3, 3))
+        else:
+            placement = Placement(dim=3, rotation=rotation_about(rng.normal(size=3), 1.0))
+        positions = rng.normal(size=(120, dim)) * 0.03
+        velocities = rng.normal(size=(120, dim)) * 0.1
+        nodes = rng.permutation(120)[:80]
+        kinds = [KINDS[(trial + i) % len(KINDS)] for i in range(3)]
+        geoms, states = zip(*(_geom(rng, kind, i) for i, kind in enumerate(kinds)), strict=True)
+        friction = None if trial % 2 else 0.6
+        args = (placement, positions, velocities, nodes, list(geoms), list(states), 2e-3, 1e-3)
+        found = find_candidates(*args, friction)
+        expected = _expected(*args, friction)
+        if not expected:
+            assert found.size == 0
+            continue
+        nodes_, obstacle, gap, normal, velocity, mu = expected
+        np.testing.assert_array_equal(found.nodes, nodes_)
+        np.testing.assert_array_equal(found.obstacle, obstacle)
+        np.testing.assert_allclose(found.gap, gap, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(found.normal, normal, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(found.obstacle_velocity, velocity, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(found.friction, mu)
+        seen.update(kinds[o] for o in obstacle)
+    assert seen == set(KINDS)
+
+
+def _equal(found: tuple[np.ndarray, np.ndarray], distance: list, normal: list) -> None:
+    np.testing.assert_array_equal(found[0], distance)
+    np.testing.assert_array_equal(found[1], normal)
+
+
+def test_primitive_ties_take_the_documented_choice() -> None:
+    centre = np.zeros((1, 3))
+    _equal(sphere_distance(0.5, centre), [-0.5], [[0, 0, 1]])
+    _equal(capsule_distance(0.25, 0.5, np.array([[0.0, 0.0, 0.375]])), [-0.25], [[1, 0, 0]])
+    # Box interior: the first face reaching max(q), sign +1 at a zero coordinate.
+    cube = box_distance(np.full(3, 0.5), np.array([[0.0, 0.0, 0.0], [0.25, -0.25, 0.25]]))
+    _equal(cube, [-0.5, -0.25], [[1, 0, 0], [1, 0, 0]])
+    _equal(
+        box_distance(np.array([0.25, 0.5, 0.75]), np.array([[0.0, -0.375, 0.625]])),
+        [-0.125],
+        [[0, -1, 0]],
+    )
+    # Cylinder: radial +x on the axis; the side wins an interior tie with a cap.
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.25, -0.25], [0.0, 0.0, -0.25]])
+    _equal(
+        cylinder_distance(0.5, 0.5, points),
+        [-0.5, -0.25, -0.25],
+        [[1, 0, 0], [0, 1, 0], [0, 0, -1]],
+    )
+    # Ellipsoid centre: -min(a) along the first shortest axis.
+    _equal(ellipsoid_distance(np.array([0.75, 0.25, 0.25]), centre), [-0.25], [[0, 1, 0]])
+
+
+def test_per_point_sizes_equal_one_call_per_point() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(50, 3)) * 0.1
+    radius, half, halves = rng.uniform(0.01, 0.1, 50), rng.uniform(0.01, 0.1, 50), 0.01 + points**2
+    cases = [
+        (sphere_distance(radius, points), lambda i: sphere_distance(radius[i], points[i : i + 1])),
+        (
+            capsule_distance(radius, 0.05, points),
+            lambda i: capsule_distance(radius[i], 0.05, points[i : i + 1]),
+        ),
+        (
+            cylinder_distance(radius, half, points),
+            lambda i: cylinder_distance(radius[i], half[i], points[i : i + 1]),
+        ),
+        (box_distance(halves, points), lambda i: box_distance(halves[i], points[i : i + 1])),
+    ]
+    for (distance, normal), one in cases:
+        for i in range(len(points)):
+            d, n = one(i)
+            assert distance[i] == d[0]
+            np.testing.assert_array_equal(normal[i], n[0])
