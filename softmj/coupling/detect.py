@@ -350,4 +350,4 @@ def find_candidates(
         body, shapes, motion, body_friction, float(MIN_IN_PLANE), convex_gap, convex_normal
     )
     names = ("nodes", "normal", "gap", "obstacle_velocity", "friction", "obstacle")
-    return ContactSet(**dict(zip(names, found, strict=True)))
+    return ContactSet.trusted(**dict(zip(names, found, strict=True)))
