@@ -14,21 +14,40 @@ rate of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.co
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
 Both stop on the natural-map residual in velocity units, below rtol times the problem's
-velocity scale. numpy and scipy only.
+velocity scale.
+
+The problems are small (k up to a few hundred) and solved every step, so numpy code spends
+its time in per-call overhead (tens of calls per Newton step) and Python code in the PGS
+loop over contacts. The work is therefore done by numba kernels, loops over contacts
+compiled once and cached beside this file (`@numba.njit(cache=True)`; the first call of a
+fresh checkout compiles for several seconds): one Python-to-numba call per `solve`, whose
+cost is then mostly the dense LU. The kernels call LAPACK directly through numba's own
+bindings of scipy's (numba.np.linalg._LAPACK, private to numba): dgesv, whose info
+reports a singular matrix (which ends the Newton attempt) without the finiteness checks,
+copies and exceptions of np.linalg.solve, and, when a node has several contacts, dgelsd
+(the least-squares solve of np.linalg.lstsq).
 """
 
 from __future__ import annotations
 
 import math
-from functools import cached_property
 
+import numba
 import numpy as np
-from scipy.linalg.lapack import dgesv
+from numba.np.linalg import _LAPACK, F_INT_nptype
 
 #: Newton steps per attempt (the active-set start and each polish).
 NEWTON_STEPS = 8
 #: A compliance below this fraction of the largest is on held DOFs (floored or dropped).
 HELD_COMPLIANCE = 1e-12
+
+# numba's bindings of LAPACK (scipy's): info = dgesv(kind, n, nrhs, a, lda, ipiv, b, ldb) and
+# info = dgelsd(kind, m, n, nrhs, a, lda, b, ldb, s, rcond, rank), b overwritten by the solution.
+_dgesv = _LAPACK().numba_xgesv(numba.types.float64)
+_dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
+_DOUBLE = ord("d")
+#: Columns of the per-contact PGS constants (`_sweep_constants`).
+_CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
 
 
 def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
@@ -40,36 +59,6 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     k = c * d
     left = np.matmul(frames, W.reshape(c, d, k)).reshape(k, k)
     return np.ascontiguousarray(np.matmul(frames, left.T.reshape(c, d, k)).reshape(k, k).T)
-
-
-def _disk_minimizer(
-    lam: tuple[float, float], c: tuple[float, float], radius: float
-) -> tuple[float, float]:
-    """argmin 1/2 x^T diag(lam) x + c^T x over |x| <= radius, known to lie on the boundary.
-
-    (diag(lam) + g I) x = -c with g >= 0 and |x| = radius; Newton on 1/|x(g)| - 1/radius,
-    which is concave and increasing in g, converges monotonically from g = 0.
-    """
-    g = 0.0
-    for _ in range(60):
-        x0, x1 = -c[0] / (lam[0] + g), -c[1] / (lam[1] + g)
-        norm = math.hypot(x0, x1)
-        if abs(norm - radius) <= 1e-15 * radius:
-            break
-        slope = (c[0] ** 2 / (lam[0] + g) ** 3 + c[1] ** 2 / (lam[1] + g) ** 3) / norm**3
-        g += (1.0 / radius - 1.0 / norm) / slope
-    scale = radius / norm
-    return x0 * scale, x1 * scale
-
-
-def _blocks(W: np.ndarray, c: int, dim: int) -> np.ndarray:
-    """Diagonal (dim x dim) blocks of W, shape (c, dim, dim)."""
-    return W.reshape(c, dim, c, dim)[np.arange(c), :, np.arange(c), :]
-
-
-def _norms(x: np.ndarray) -> np.ndarray:
-    """Row norms of tangential vectors, shape (n, 1) or (n, 2) -> (n,)."""
-    return np.abs(x[:, 0]) if x.shape[1] == 1 else np.hypot(x[:, 0], x[:, 1])
 
 
 class Delassus:
@@ -84,206 +73,44 @@ class Delassus:
     def __init__(
         self, Wl: np.ndarray, y0: np.ndarray, rate: np.ndarray, mu: np.ndarray, redundant: bool
     ) -> None:
-        self.Wl, self.y0, self.rate, self.mu = Wl, y0, rate, mu
-        self.redundant = redundant  # some node has several contacts (W is then singular)
-        c, d = y0.shape
-        diagonal = Wl.diagonal()
-        self.wnn = diagonal[::d]  # (c,)
-        # A tangential direction held by a constraint has no compliance: floor it.
-        self.floor = HELD_COMPLIANCE * np.abs(diagonal).max()
-        if d == 2:
-            largest = diagonal[1::2]
-        else:  # largest eigenvalue of the symmetric part of each 2 x 2 tangential block
-            a, e = diagonal[1::3], diagonal[2::3]
-            k = 3 * c
-            first = np.arange(c) * (3 * k + 3) + k + 2  # flat index of Wl[3i+1, 3i+2]
-            b = 0.5 * (Wl.ravel()[first] + Wl.ravel()[first + k - 1])  # and of Wl[3i+2, 3i+1]
-            largest = 0.5 * (a + e) + np.hypot(0.5 * (a - e), b)
-        self.alpha = np.maximum(largest, self.floor)  # (c,)
-        self.shape = (c, d)
-
-    @cached_property
-    def blocks(self) -> np.ndarray:
-        """Diagonal (d x d) blocks of Wl, shape (c, d, d) (for PGS)."""
-        return _blocks(self.Wl, *self.shape)
-
-    @cached_property
-    def eigen(self) -> tuple[np.ndarray, np.ndarray]:
-        """Eigenvalues (c, d-1), floored, and eigenvectors (c, d-1, d-1) of the tangential
-        blocks (for PGS)."""
-        tangential = self.blocks[:, 1:, 1:]
-        lam, vec = np.linalg.eigh(0.5 * (tangential + tangential.transpose(0, 2, 1)))
-        return np.maximum(lam, self.floor), vec
-
-    def sweep_data(self) -> dict:
-        """Per-contact constants as Python floats, for the scalar inner loop of `_pgs_sweep`."""
-        c, d = self.shape
-        blocks = self.blocks
-        lam, vec = self.eigen
-        inverse = np.einsum("iab,ib,icb->iac", vec, 1.0 / lam, vec)
-        data = {
-            "rate": self.rate.tolist(),
-            "wnn": self.wnn.tolist(),
-            "mu": self.mu.tolist(),
-            "coupling": blocks[:, 1:, 0].tolist(),
-            "columns": [np.ascontiguousarray(self.Wl[:, i * d : (i + 1) * d]) for i in range(c)],
-        }
-        if d == 2:
-            data["inverse"] = inverse[:, 0, 0].tolist()
-        else:
-            data["inverse"] = inverse.reshape(c, 4)[:, [0, 1, 3]].tolist()
-            data["blocks"] = blocks[:, 1:, 1:].reshape(c, 4)[:, [0, 1, 3]].tolist()
-            data["lam"] = lam.tolist()
-            data["vec"] = vec.reshape(c, 4).tolist()
-        return data
+        self.Wl, self.y0, self.rate, self.mu = (
+            np.ascontiguousarray(x, dtype=np.float64) for x in (Wl, y0, rate, mu)
+        )
+        self.redundant = bool(redundant)  # some node has several contacts (W is then singular)
+        self.shape = self.y0.shape  # (c, d)
+        # A tangential direction held by a constraint has no compliance: its alpha is floored.
+        self.wnn, self.alpha, self.floor = _compliances(self.Wl, self.shape[1])
 
     def velocity(self, p: np.ndarray) -> np.ndarray:
-        return self.y0 + (self.Wl @ p.ravel()).reshape(p.shape)
+        """Relative velocities y0 + Wl p [m/s] of forces p, shape (c, d)."""
+        return _velocity(self.Wl, self.y0, np.ascontiguousarray(p, dtype=np.float64))
 
     def residual(self, p: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Natural-map residual of each contact in velocity units [m/s], shape (c,)."""
-        normal = np.minimum(self.wnn * p[:, 0], y[:, 0] + self.rate)
-        pt = p[:, 1:]
-        z = pt - y[:, 1:] / self.alpha[:, None]
-        radius = self.mu * p[:, 0]
-        norm = _norms(z)
-        # z projected on the disk of that radius (on the far side when p_n < 0)
-        shrink = np.minimum(radius / np.where(norm > 0.0, norm, 1.0), 1.0)
-        return np.hypot(normal, self.alpha * _norms(pt - z * shrink[:, None]))
+        residuals = np.empty(self.shape[0])
+        _residual(p, y, self.rate, self.mu, self.wnn, self.alpha, residuals)
+        return residuals
 
     def project(self, p: np.ndarray) -> bool:
         """Put forces p (c, d) into their friction cones, in place; False if already inside."""
-        radius = self.mu * p[:, 0]
-        norm = _norms(p[:, 1:])
-        over = norm > radius
-        if radius.min() >= 0.0 and not over.any():
-            return False
-        np.maximum(p[:, 0], 0.0, out=p[:, 0])
-        radius = np.maximum(radius, 0.0)
-        over = np.flatnonzero(norm > radius)
-        p[over, 1:] *= (radius[over] / norm[over])[:, None]
-        return True
+        return _project(p, self.mu)
 
     def newton_step(self, p: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
-
-        Statuses from the augmented forces zn = p_n - (y_n + rate)/wnn, zt = p_t - y_t/alpha:
-        separated if zn <= 0 (p = 0), else sticking if |zt| <= mu zn (y_n + rate = 0, y_t = 0)
-        or sliding along zt/|zt| (y_n + rate = 0, p_t = mu zn zt/|zt|, linearized). Separated
-        contacts drop out; one dense solve on the others gives the new forces.
-        """
-        c, d = self.shape
-        gap_rate = y[:, 0] + self.rate
-        zn = p[:, 0] - gap_rate / self.wnn
-        on = zn > 0.0
-        if not on.any():
-            return np.zeros((c, d))
-        zt = p[:, 1:] - y[:, 1:] / self.alpha[:, None]
-        radius = self.mu * zn
-        J = self.Wl.copy()  # the sticking rows, and every normal row
-        F = y.copy()
-        F[:, 0] = gap_rate
-        slide = np.flatnonzero(on & ((radius <= 0.0) | (_norms(zt) > radius)))
-        if slide.size:
-            self._sliding_rows(J, F, p, zt, radius, slide)
-        if on.all():
-            A, rhs = J, F.ravel()
-        else:  # separated contacts go to p = 0 exactly
-            keep = np.repeat(on, d)
-            rows = J[keep]
-            A, rhs = rows[:, keep], F.ravel()[keep]
-            if p[~on].any():
-                rhs = rhs - rows[:, ~keep] @ p.ravel()[~keep]
-        if self.redundant:  # a node in two contacts: A may be singular, take the least-norm step
-            step = np.linalg.lstsq(A, rhs, rcond=1e-12)[0]
-        else:
-            _, _, step, info = dgesv(A, rhs, overwrite_a=True, overwrite_b=True)
-            if info:
-                raise np.linalg.LinAlgError("singular Newton matrix")
-        new = np.zeros((c, d))
-        new[on] = p[on] - step.reshape(-1, d)
-        return new
-
-    def _sliding_rows(
-        self,
-        J: np.ndarray,
-        F: np.ndarray,
-        p: np.ndarray,
-        zt: np.ndarray,
-        radius: np.ndarray,
-        slide: np.ndarray,
-    ) -> None:
-        """Rows of the sliding contacts `slide` in J (k, k) and F (c, d), in place: the
-        linearization of p_t - radius direction, direction = zt/|zt|, with zn and zt affine
-        in p through Wl."""
-        c, d = self.shape
-        mu, r = self.mu[slide], radius[slide]
-        if d == 2:  # direction = +-1: no bending term
-            s = np.sign(zt[slide, 0])
-            row = slide * 2 + 1
-            J[row] = (s * mu / self.wnn[slide])[:, None] * self.Wl[slide * 2]
-            J[row, slide * 2] -= mu * s
-            J[row, row] += 1.0
-            F[slide, 1] = p[slide, 1] - r * s
-            return
-        n = _norms(zt[slide])
-        safe = np.where(n > 0.0, n, 1.0)
-        direction = zt[slide] / safe[:, None] * (n > 0.0)[:, None]
-        Wl3 = self.Wl.reshape(c, d, c * d)
-        Jt = (direction * (mu / self.wnn[slide])[:, None])[:, :, None] * Wl3[slide, 0][:, None, :]
-        bend = np.where(n > 0.0, r / safe, 0.0)[:, None, None] * (
-            np.eye(2) - direction[:, :, None] * direction[:, None, :]
+        """One semismooth Newton step on the Alart-Curnier equations at p (`_newton_step`);
+        raises np.linalg.LinAlgError if its matrix is singular."""
+        new, solved = _newton_step(
+            self.Wl,
+            self.rate,
+            self.mu,
+            self.wnn,
+            self.alpha,
+            self.redundant,
+            np.ascontiguousarray(p, dtype=np.float64),
+            np.ascontiguousarray(y, dtype=np.float64),
         )
-        Jt += np.matmul(bend / self.alpha[slide, None, None], Wl3[slide, 1:])
-        rows, tangents = np.arange(slide.size)[:, None], np.arange(2)
-        Jt[rows, tangents, (slide * d)[:, None]] -= mu[:, None] * direction
-        columns = (slide * d + 1)[:, None, None] + tangents
-        Jt[rows[:, :, None], tangents[:, None], columns] += np.eye(2) - bend
-        J.reshape(c, d, c * d)[slide, 1:] = Jt
-        F[slide, 1:] = p[slide, 1:] - r[:, None] * direction
-
-
-def _pgs_sweep(p: np.ndarray, y: np.ndarray, data: dict) -> None:
-    """One Gauss-Seidel sweep over the contacts, updating p and y (c, d) in place."""
-    c, d = p.shape
-    flat_y, flat_p = y.ravel(), p.ravel()
-    rate, wnn, mu, coupling = data["rate"], data["wnn"], data["mu"], data["coupling"]
-    inverse, columns = data["inverse"], data["columns"]
-    lam, vec, blocks = data.get("lam"), data.get("vec"), data.get("blocks")
-    step = np.empty(d)
-    for i in range(c):
-        s = i * d
-        yl = flat_y[s : s + d].tolist()
-        pl = flat_p[s : s + d].tolist()
-        pn_new = max(0.0, pl[0] - (yl[0] + rate[i]) / wnn[i])
-        dpn = pn_new - pl[0]
-        radius = mu[i] * pn_new
-        step[0] = dpn
-        cp = coupling[i]
-        if d == 2:
-            trial = pl[1] - inverse[i] * (yl[1] + cp[0] * dpn)
-            step[1] = min(max(trial, -radius), radius) - pl[1]
-        else:
-            yt0, yt1 = yl[1] + cp[0] * dpn, yl[2] + cp[1] * dpn
-            i00, i01, i11 = inverse[i]
-            x0 = pl[1] - (i00 * yt0 + i01 * yt1)
-            x1 = pl[2] - (i01 * yt0 + i11 * yt1)
-            if x0 * x0 + x1 * x1 > radius * radius:
-                if radius <= 0.0:
-                    x0 = x1 = 0.0
-                else:
-                    # Gradient at x = 0 of the local quadratic, in the eigenbasis of its matrix.
-                    a00, a01, a11 = blocks[i]
-                    q0 = yt0 - (a00 * pl[1] + a01 * pl[2])
-                    q1 = yt1 - (a01 * pl[1] + a11 * pl[2])
-                    v00, v01, v10, v11 = vec[i]
-                    e0, e1 = _disk_minimizer(
-                        lam[i], (v00 * q0 + v10 * q1, v01 * q0 + v11 * q1), radius
-                    )
-                    x0, x1 = v00 * e0 + v01 * e1, v10 * e0 + v11 * e1
-            step[1], step[2] = x0 - pl[1], x1 - pl[2]
-        flat_y += columns[i] @ step
-        flat_p[s : s + d] += step
+        if not solved:
+            raise np.linalg.LinAlgError("singular Newton matrix")
+        return new
 
 
 def newton(
@@ -296,25 +123,19 @@ def newton(
     residual need not fall at every step (statuses change), so the best projected iterate is
     returned: forces p, velocities y, its residual [m/s] and the steps taken.
     """
-    best = (p, y, residual)
-    steps = 0
-    for _ in range(NEWTON_STEPS):
-        try:
-            p = local.newton_step(p, y)
-        except np.linalg.LinAlgError:
-            break
-        steps += 1
-        if not math.isfinite(float(p.sum())):
-            break
-        y = local.velocity(p)
-        projected = p.copy()
-        projected_y = local.velocity(projected) if local.project(projected) else y
-        projected_residual = float(local.residual(projected, projected_y).max())
-        if projected_residual < best[2]:
-            best = (projected, projected_y, projected_residual)
-        if best[2] <= tol:
-            break
-    return (*best, steps)
+    return _newton(
+        local.Wl,
+        local.y0,
+        local.rate,
+        local.mu,
+        local.wnn,
+        local.alpha,
+        local.redundant,
+        np.ascontiguousarray(p, dtype=np.float64),
+        np.ascontiguousarray(y, dtype=np.float64),
+        float(residual),
+        float(tol),
+    )
 
 
 def solve(
@@ -332,23 +153,494 @@ def solve(
     With `newton_first` the first Newton step is taken without testing the start (a warm
     start is rarely converged already, and the step from a converged start returns it).
     """
-    y = local.velocity(p)
-    scale = float(max(np.abs(local.y0).max(), np.abs(local.rate).max(), np.abs(y).max()))
+    return _solve(
+        local.Wl,
+        local.y0,
+        local.rate,
+        local.mu,
+        local.wnn,
+        local.alpha,
+        local.floor,
+        local.redundant,
+        np.ascontiguousarray(p, dtype=np.float64),
+        float(rtol),
+        int(max_iterations),
+        int(newton_every),
+        bool(newton_first),
+    )
+
+
+@numba.njit(cache=True)
+def _compliances(Wl: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Normal compliances wnn (c,), largest tangential compliances alpha (c,) (the largest
+    eigenvalue of the symmetric part of each tangential block in 3D), floored at floor =
+    HELD_COMPLIANCE max |diag Wl|, and that floor."""
+    c = Wl.shape[0] // d
+    largest = 0.0
+    for i in range(Wl.shape[0]):
+        largest = max(largest, abs(Wl[i, i]))
+    floor = HELD_COMPLIANCE * largest
+    wnn, alpha = np.empty(c), np.empty(c)
+    for i in range(c):
+        s = i * d
+        wnn[i] = Wl[s, s]
+        if d == 2:
+            tangential = Wl[s + 1, s + 1]
+        else:
+            a, e = Wl[s + 1, s + 1], Wl[s + 2, s + 2]
+            b = 0.5 * (Wl[s + 1, s + 2] + Wl[s + 2, s + 1])
+            tangential = 0.5 * (a + e) + math.hypot(0.5 * (a - e), b)
+        alpha[i] = max(tangential, floor)
+    return wnn, alpha, floor
+
+
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+def _velocity(Wl: np.ndarray, y0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """y0 + Wl p, shape (c, d) (the row sums reassociated, so vectorized)."""
+    flat_p = p.ravel()
+    y = np.empty_like(y0)
+    flat_y, flat_y0 = y.ravel(), y0.ravel()
+    for r in range(Wl.shape[0]):
+        total = 0.0
+        for j in range(Wl.shape[1]):
+            total += Wl[r, j] * flat_p[j]
+        flat_y[r] = flat_y0[r] + total
+    return y
+
+
+@numba.njit(cache=True)
+def _tangent_norm(x: np.ndarray, i: int) -> float:
+    """|x[i, 1:]|."""
+    return abs(x[i, 1]) if x.shape[1] == 2 else math.hypot(x[i, 1], x[i, 2])
+
+
+@numba.njit(cache=True)
+def _residual(
+    p: np.ndarray,
+    y: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    out: np.ndarray,
+) -> float:
+    """Natural-map residual of each contact [m/s] into out (c,); returns their largest.
+
+    min(wnn p_n, y_n + rate) and alpha |p_t - proj(z)| with z = p_t - y_t/alpha projected on
+    the disk of radius mu p_n (on the far side when p_n < 0).
+    """
+    c, d = p.shape
+    largest = 0.0
+    for i in range(c):
+        normal = min(wnn[i] * p[i, 0], y[i, 0] + rate[i])
+        z0 = p[i, 1] - y[i, 1] / alpha[i]
+        if d == 2:
+            z1 = 0.0
+            norm = abs(z0)
+        else:
+            z1 = p[i, 2] - y[i, 2] / alpha[i]
+            norm = math.hypot(z0, z1)
+        shrink = min(mu[i] * p[i, 0] / (norm if norm > 0.0 else 1.0), 1.0)
+        e0 = p[i, 1] - z0 * shrink
+        if d == 2:
+            tangential = abs(e0)
+        else:
+            tangential = math.hypot(e0, p[i, 2] - z1 * shrink)
+        out[i] = math.hypot(normal, alpha[i] * tangential)
+        if out[i] > largest or math.isnan(out[i]):  # the largest, or NaN as np.max
+            largest = out[i]
+    return largest
+
+
+@numba.njit(cache=True)
+def _project(p: np.ndarray, mu: np.ndarray) -> bool:
+    """Put forces p (c, d) into their friction cones, in place; False if already inside."""
+    c, d = p.shape
+    inside = True
+    for i in range(c):
+        radius = mu[i] * p[i, 0]
+        if radius < 0.0 or _tangent_norm(p, i) > radius:
+            inside = False
+            break
+    if inside:
+        return False
+    for i in range(c):
+        radius = max(mu[i] * p[i, 0], 0.0)
+        p[i, 0] = max(p[i, 0], 0.0)
+        norm = _tangent_norm(p, i)
+        if norm > radius:
+            factor = radius / norm
+            for a in range(1, d):
+                p[i, a] *= factor
+    return True
+
+
+@numba.njit(cache=True)
+def _jacobian_row(
+    Wl: np.ndarray,
+    mu: float,
+    wnn: float,
+    alpha: float,
+    p: np.ndarray,
+    i: int,
+    a: int,
+    zt0: float,
+    zt1: float,
+    radius: float,
+    row: np.ndarray,
+) -> float:
+    """Row i d + a (a >= 1) of a sliding contact i into row (k,); returns its equation value.
+
+    The linearization of p_t - radius direction, direction = zt/|zt|, with zn and zt affine
+    in p through Wl (radius = mu zn); in 3D it has the bending term of the direction.
+    """
+    k = Wl.shape[0]
+    d = p.shape[1]
+    s = i * d
+    if d == 2:  # direction = +-1: no bending term
+        sign = 1.0 if zt0 > 0.0 else (-1.0 if zt0 < 0.0 else 0.0)
+        coefficient = sign * mu / wnn
+        for j in range(k):
+            row[j] = coefficient * Wl[s, j]
+        row[s] -= mu * sign
+        row[s + 1] += 1.0
+        return p[i, 1] - radius * sign
+    n = math.hypot(zt0, zt1)
+    safe = n if n > 0.0 else 1.0
+    on = 1.0 if n > 0.0 else 0.0
+    direction = (zt0 / safe * on, zt1 / safe * on)
+    bent = radius / safe if n > 0.0 else 0.0
+    t = a - 1
+    # bend = bent (I - direction direction^T), row t
+    bend0 = bent * ((1.0 if t == 0 else 0.0) - direction[t] * direction[0])
+    bend1 = bent * ((1.0 if t == 1 else 0.0) - direction[t] * direction[1])
+    normal = direction[t] * (mu / wnn)
+    b0, b1 = bend0 / alpha, bend1 / alpha
+    for j in range(k):
+        row[j] = normal * Wl[s, j] + (b0 * Wl[s + 1, j] + b1 * Wl[s + 2, j])
+    row[s] -= mu * direction[t]
+    row[s + 1] += (1.0 if t == 0 else 0.0) - bend0
+    row[s + 2] += (1.0 if t == 1 else 0.0) - bend1
+    return p[i, a] - radius * direction[t]
+
+
+@numba.njit(cache=True)
+def _newton_step(
+    Wl: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    redundant: bool,
+    p: np.ndarray,
+    y: np.ndarray,
+) -> tuple[np.ndarray, bool]:
+    """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
+
+    Statuses from the augmented forces zn = p_n - (y_n + rate)/wnn, zt = p_t - y_t/alpha:
+    separated if zn <= 0 (p = 0), else sticking if |zt| <= mu zn (y_n + rate = 0, y_t = 0)
+    or sliding along zt/|zt| (y_n + rate = 0, p_t = mu zn zt/|zt|, linearized). Separated
+    contacts drop out; one dense solve on the others gives the new forces. Returns them and
+    False (with zero forces) if the solve met a singular matrix.
+    """
+    c, d = p.shape
+    k = c * d
+    new = np.zeros((c, d))
+    on = np.empty(c, np.int64)  # the contacts not separated
+    slide = np.zeros(c, np.bool_)
+    zt = np.zeros((c, 2))
+    radius = np.empty(c)
+    n_on = 0
+    off_forces = False  # a separated contact with a nonzero force
+    for i in range(c):
+        zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
+        if not zn > 0.0:
+            for a in range(d):
+                off_forces = off_forces or p[i, a] != 0.0
+            continue
+        on[n_on] = i
+        n_on += 1
+        radius[i] = mu[i] * zn
+        for a in range(d - 1):
+            zt[i, a] = p[i, a + 1] - y[i, a + 1] / alpha[i]
+        norm = abs(zt[i, 0]) if d == 2 else math.hypot(zt[i, 0], zt[i, 1])
+        slide[i] = radius[i] <= 0.0 or norm > radius[i]
+    if n_on == 0:
+        return new, True
+    m = n_on * d
+    columns = np.empty(m, np.int64)  # the unknowns kept
+    kept = np.zeros(k, np.bool_)
+    for q in range(n_on):
+        for a in range(d):
+            columns[q * d + a] = on[q] * d + a
+            kept[on[q] * d + a] = True
+    A = np.empty((m, m)).T  # Fortran order, for LAPACK
+    rhs = np.empty(m)
+    row = np.empty(k)
+    flat_p, flat_y = p.ravel(), y.ravel()
+    for q in range(n_on):
+        i = on[q]
+        for a in range(d):
+            r = q * d + a
+            g = i * d + a
+            if a > 0 and slide[i]:
+                value = _jacobian_row(
+                    Wl, mu[i], wnn[i], alpha[i], p, i, a, zt[i, 0], zt[i, 1], radius[i], row
+                )
+                source = row
+            else:  # a normal row (y_n + rate = 0) or a sticking one (y_t = 0)
+                source = Wl[g]
+                value = flat_y[g] + rate[i] if a == 0 else flat_y[g]
+            for jj in range(m):
+                A[r, jj] = source[columns[jj]]
+            if off_forces:  # separated contacts go to p = 0 exactly
+                known = 0.0
+                for j in range(k):
+                    if not kept[j]:
+                        known += source[j] * flat_p[j]
+                value -= known
+            rhs[r] = value
+    if redundant:  # a node in two contacts: A may be singular, take the least-norm step
+        singular_values, rank = np.empty(m), np.empty(1, F_INT_nptype)
+        info = _dgelsd(
+            _DOUBLE, m, m, 1, A.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
+        )
+    else:
+        pivots = np.empty(m, F_INT_nptype)
+        info = _dgesv(_DOUBLE, m, 1, A.ctypes, m, pivots.ctypes, rhs.ctypes, m)
+    if info != 0:  # a singular matrix (dgesv) or an SVD that did not converge (dgelsd)
+        return new, False
+    for q in range(n_on):  # rhs is now the step
+        for a in range(d):
+            new[on[q], a] = p[on[q], a] - rhs[q * d + a]
+    return new, True
+
+
+@numba.njit(cache=True)
+def _newton(
+    Wl: np.ndarray,
+    y0: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    redundant: bool,
+    p: np.ndarray,
+    y: np.ndarray,
+    residual: float,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """`newton` on the problem's arrays."""
+    best_p, best_y, best = p, y, residual
+    residuals = np.empty(p.shape[0])
+    steps = 0
+    for _ in range(NEWTON_STEPS):
+        p, solved = _newton_step(Wl, rate, mu, wnn, alpha, redundant, p, y)
+        if not solved:
+            break
+        steps += 1
+        if not math.isfinite(p.sum()):
+            break
+        y = _velocity(Wl, y0, p)
+        projected = p.copy()
+        projected_y = _velocity(Wl, y0, projected) if _project(projected, mu) else y
+        projected_residual = _residual(projected, projected_y, rate, mu, wnn, alpha, residuals)
+        if projected_residual < best:
+            best_p, best_y, best = projected, projected_y, projected_residual
+        if best <= tol:
+            break
+    return best_p, best_y, best, steps
+
+
+@numba.njit(cache=True)
+def _eigen2(a: float, b: float, c: float) -> tuple[float, float, float, float]:
+    """Eigenvalues l1, l2 of the symmetric [[a, b], [b, c]] and the unit eigenvector (c1, s1)
+    of l1 (that of l2 is (-s1, c1)); LAPACK's dlaev2, accurate for both eigenvalues."""
+    sm, df = a + c, a - c
+    adf, tb = abs(df), b + b
+    ab = abs(tb)
+    acmx, acmn = (a, c) if abs(a) > abs(c) else (c, a)
+    if adf > ab:
+        rt = adf * math.sqrt(1.0 + (ab / adf) ** 2)
+    elif adf < ab:
+        rt = ab * math.sqrt(1.0 + (adf / ab) ** 2)
+    else:
+        rt = ab * math.sqrt(2.0)
+    if sm < 0.0:
+        rt1, sgn1 = 0.5 * (sm - rt), -1
+        rt2 = (acmx / rt1) * acmn - (b / rt1) * b
+    elif sm > 0.0:
+        rt1, sgn1 = 0.5 * (sm + rt), 1
+        rt2 = (acmx / rt1) * acmn - (b / rt1) * b
+    else:
+        rt1, rt2, sgn1 = 0.5 * rt, -0.5 * rt, 1
+    cs, sgn2 = (df + rt, 1) if df >= 0.0 else (df - rt, -1)
+    if abs(cs) > ab:
+        ct = -tb / cs
+        sn1 = 1.0 / math.sqrt(1.0 + ct * ct)
+        cs1 = ct * sn1
+    elif ab == 0.0:
+        cs1, sn1 = 1.0, 0.0
+    else:
+        tn = -cs / tb
+        cs1 = 1.0 / math.sqrt(1.0 + tn * tn)
+        sn1 = tn * cs1
+    if sgn1 == sgn2:
+        cs1, sn1 = -sn1, cs1
+    return rt1, rt2, cs1, sn1
+
+
+@numba.njit(cache=True)
+def _sweep_constants(Wl: np.ndarray, d: int, floor: float) -> np.ndarray:
+    """Per-contact constants of the PGS sweep, (c, 14) by the _CP0... columns: the coupling
+    Wl[t, n] of the tangential rows to the normal force, the inverse of the tangential block's
+    symmetric part (eigenvalues floored), the block itself (upper triangle) and, for the disk
+    minimizer, the floored eigenvalues and eigenvectors (as columns) of that symmetric part."""
+    c = Wl.shape[0] // d
+    out = np.zeros((c, 14))
+    for i in range(c):
+        s = i * d
+        out[i, _CP0] = Wl[s + 1, s]
+        if d == 2:
+            out[i, _I00] = 1.0 / max(Wl[s + 1, s + 1], floor)
+            continue
+        out[i, _CP1] = Wl[s + 2, s]
+        a00, a01, a11 = Wl[s + 1, s + 1], Wl[s + 1, s + 2], Wl[s + 2, s + 2]
+        l0, l1, v00, v10 = _eigen2(0.5 * (a00 + a00), 0.5 * (a01 + Wl[s + 2, s + 1]), a11)
+        l0, l1, v01, v11 = max(l0, floor), max(l1, floor), -v10, v00
+        out[i, _I00] = v00 * (1.0 / l0) * v00 + v01 * (1.0 / l1) * v01
+        out[i, _I01] = v00 * (1.0 / l0) * v10 + v01 * (1.0 / l1) * v11
+        out[i, _I11] = v10 * (1.0 / l0) * v10 + v11 * (1.0 / l1) * v11
+        out[i, _A00], out[i, _A01], out[i, _A11] = a00, a01, a11
+        out[i, _L0], out[i, _L1] = l0, l1
+        out[i, _V00], out[i, _V01], out[i, _V10], out[i, _V11] = v00, v01, v10, v11
+    return out
+
+
+@numba.njit(cache=True)
+def _disk_minimizer(
+    l0: float, l1: float, c0: float, c1: float, radius: float
+) -> tuple[float, float]:
+    """argmin 1/2 x^T diag(l0, l1) x + c^T x over |x| <= radius, known to lie on the boundary.
+
+    (diag(l) + g I) x = -c with g >= 0 and |x| = radius; Newton on 1/|x(g)| - 1/radius,
+    which is concave and increasing in g, converges monotonically from g = 0.
+    """
+    g = 0.0
+    x0 = x1 = norm = 0.0
+    for _ in range(60):
+        x0, x1 = -c0 / (l0 + g), -c1 / (l1 + g)
+        norm = math.hypot(x0, x1)
+        if abs(norm - radius) <= 1e-15 * radius:
+            break
+        slope = (c0**2 / (l0 + g) ** 3 + c1**2 / (l1 + g) ** 3) / norm**3
+        g += (1.0 / radius - 1.0 / norm) / slope
+    scale = radius / norm
+    return x0 * scale, x1 * scale
+
+
+@numba.njit(cache=True)
+def _pgs_sweep(
+    WlT: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    constants: np.ndarray,
+    p: np.ndarray,
+    y: np.ndarray,
+) -> None:
+    """One Gauss-Seidel sweep over the contacts, updating p and y (c, d) in place: each
+    contact's normal force, then its tangential force minimizing the local quadratic in its
+    friction disk. WlT is Wl transposed (C order), for contiguous columns of Wl; y must be
+    C-contiguous."""
+    c, d = p.shape
+    k = c * d
+    flat_y = y.ravel()  # a view: y is C-contiguous
+    step = np.empty(d)
+    for i in range(c):
+        s = i * d
+        con = constants[i]
+        pn_new = max(0.0, p[i, 0] - (y[i, 0] + rate[i]) / wnn[i])
+        dpn = pn_new - p[i, 0]
+        radius = mu[i] * pn_new
+        step[0] = dpn
+        if d == 2:
+            trial = p[i, 1] - con[_I00] * (y[i, 1] + con[_CP0] * dpn)
+            step[1] = min(max(trial, -radius), radius) - p[i, 1]
+        else:
+            yt0, yt1 = y[i, 1] + con[_CP0] * dpn, y[i, 2] + con[_CP1] * dpn
+            x0 = p[i, 1] - (con[_I00] * yt0 + con[_I01] * yt1)
+            x1 = p[i, 2] - (con[_I01] * yt0 + con[_I11] * yt1)
+            if x0 * x0 + x1 * x1 > radius * radius:
+                if radius <= 0.0:
+                    x0 = x1 = 0.0
+                else:
+                    # Gradient at x = 0 of the local quadratic, in the eigenbasis of its matrix.
+                    q0 = yt0 - (con[_A00] * p[i, 1] + con[_A01] * p[i, 2])
+                    q1 = yt1 - (con[_A01] * p[i, 1] + con[_A11] * p[i, 2])
+                    v00, v01, v10, v11 = con[_V00], con[_V01], con[_V10], con[_V11]
+                    e0, e1 = _disk_minimizer(
+                        con[_L0], con[_L1], v00 * q0 + v10 * q1, v01 * q0 + v11 * q1, radius
+                    )
+                    x0, x1 = v00 * e0 + v01 * e1, v10 * e0 + v11 * e1
+            step[1], step[2] = x0 - p[i, 1], x1 - p[i, 2]
+        # y += Wl[:, s : s + d] step, from the rows of Wl^T
+        if d == 2:
+            for j in range(k):
+                flat_y[j] += WlT[s, j] * step[0] + WlT[s + 1, j] * step[1]
+        else:
+            for j in range(k):
+                flat_y[j] += WlT[s, j] * step[0] + WlT[s + 1, j] * step[1] + WlT[s + 2, j] * step[2]
+        for a in range(d):
+            p[i, a] += step[a]
+
+
+@numba.njit(cache=True)
+def _solve(
+    Wl: np.ndarray,
+    y0: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    floor: float,
+    redundant: bool,
+    p: np.ndarray,
+    rtol: float,
+    max_iterations: int,
+    newton_every: int,
+    newton_first: bool,
+) -> tuple[np.ndarray, int, int, float]:
+    """`solve` on the problem's arrays."""
+    c, d = p.shape
+    y = _velocity(Wl, y0, p)
+    scale = 0.0
+    for i in range(c):
+        scale = max(scale, abs(rate[i]))
+        for a in range(d):
+            scale = max(scale, abs(y0[i, a]), abs(y[i, a]))
     tol = rtol * scale
+    residuals = np.empty(c)
     sweeps = newton_steps = 0
+    residual = math.inf
     if newton_first:
-        p, y, residual, newton_steps = newton(local, p, y, math.inf, tol)
+        p, y, residual, newton_steps = _newton(
+            Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol
+        )
     if not newton_first or residual == math.inf:
-        residual = float(local.residual(p, y).max())
-    data = None
+        residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
+    constants, WlT = np.empty((0, 14)), np.empty((0, 0))
     while residual > tol and sweeps < max_iterations:
-        data = data or local.sweep_data()
-        _pgs_sweep(p, y, data)
+        if sweeps == 0:
+            constants, WlT = _sweep_constants(Wl, d, floor), np.ascontiguousarray(Wl.T)
+        _pgs_sweep(WlT, rate, mu, wnn, constants, p, y)
         sweeps += 1
-        residual = float(local.residual(p, y).max())
+        residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
         if residual > tol and sweeps % newton_every == 0:
-            trial, trial_y, trial_residual, steps = newton(local, p, y, residual, tol)
+            trial, trial_y, trial_residual, steps = _newton(
+                Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol
+            )
             newton_steps += steps
             if trial_residual < residual:
                 p[:], y, residual = trial, trial_y, trial_residual
-    return p, sweeps, newton_steps, residual / scale if scale > 0 else 0.0
+    return p, sweeps, newton_steps, residual / scale if scale > 0.0 else 0.0

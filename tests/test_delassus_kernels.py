@@ -1,0 +1,181 @@
+"""The compiled Delassus kernels (softmj.core.delassus) on small random contact problems."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softmj.core import delassus
+from softmj.core.delassus import Delassus, local_delassus, newton, solve
+
+
+def random_frames(rng: np.random.Generator, c: int, d: int) -> np.ndarray:
+    """Random orthonormal contact frames (c, d, d), rows (n, t1, t2)."""
+    q, r = np.linalg.qr(rng.standard_normal((c, d, d)))
+    return np.swapaxes(q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :], 1, 2)
+
+
+def random_problem(
+    rng: np.random.Generator, d: int, c: int, twice: int = 0, condition: float = 1e3
+) -> Delassus:
+    """A Delassus problem built as softmj.core.contact builds one: a random SPD node
+    compliance in random frames; the last `twice` contacts repeat nodes (redundant), with
+    normals 45 degrees from the first contact of their node."""
+    nodes = np.r_[np.arange(c - twice), rng.choice(c - twice, twice, replace=False)]
+    n = (c - twice) * d
+    q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    M = (q * np.logspace(0, -np.log10(condition), n)) @ q.T
+    dofs = (nodes[:, None] * d + np.arange(d)).ravel()
+    frames = random_frames(rng, c, d)
+    for j in range(c - twice, c):
+        first = frames[nodes[j]]
+        frames[j] = first
+        frames[j, 0] = (first[0] + first[1]) / np.sqrt(2.0)
+        frames[j, 1] = (first[1] - first[0]) / np.sqrt(2.0)
+    Wl = local_delassus(0.5 * (M + M.T)[np.ix_(dofs, dofs)], frames)
+    y0 = 0.3 * rng.standard_normal((c, d))
+    y0[:, 0] -= rng.uniform(0.0, 1.0, c)
+    rate = rng.uniform(-0.1, 0.06, c)
+    separated = rng.random(c) < 0.15
+    y0[separated, 0] += 2.0
+    mu = rng.choice([0.0, 0.2, 0.5, 1.0], c)
+    return Delassus(Wl, y0, rate, mu, twice > 0)
+
+
+def check_solution(local: Delassus, p: np.ndarray, tol: float) -> None:
+    """Signorini and Coulomb at forces p, to tol [m/s] in velocity."""
+    y = local.velocity(p)
+    gap_rate = y[:, 0] + local.rate
+    assert p[:, 0].min() >= 0.0 and gap_rate.min() > -tol
+    assert np.minimum(local.wnn * p[:, 0], np.abs(gap_rate)).max() < tol
+    assert np.all(np.linalg.norm(p[:, 1:], axis=1) <= local.mu * p[:, 0] * (1 + 1e-12))
+    assert local.residual(p, y).max() < tol
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("twice", [0, 3])
+def test_solve_cold_then_warm(d: int, twice: int) -> None:
+    """Cold: PGS with the Newton polish converges; warm from that solution: no sweep, the
+    first Newton step returns it."""
+    rng = np.random.default_rng(10 * d + twice)
+    for _ in range(5):
+        local = random_problem(rng, d, 20, twice)
+        p, sweeps, steps, residual = solve(local, np.zeros((20, d)), 1e-10, 2000, 25, False)
+        assert residual <= 1e-10 and sweeps > 0
+        scale = max(np.abs(local.y0).max(), np.abs(local.rate).max())
+        check_solution(local, p, 1e-9 * scale)
+        warm, sweeps, steps, residual = solve(local, p.copy(), 1e-10, 2000, 25, True)
+        assert sweeps == 0 and steps == 1 and residual <= 1e-10
+        np.testing.assert_allclose(warm, p, rtol=0.0, atol=1e-8 * np.abs(p).max())
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_plain_pgs_and_newton_agree(d: int) -> None:
+    """PGS alone (no polish) and Newton from zero reach the same forces."""
+    rng = np.random.default_rng(d)
+    local = random_problem(rng, d, 12, condition=10.0)
+    zero = np.zeros((12, d))
+    pgs, sweeps, steps, residual = solve(local, zero.copy(), 1e-12, 5000, 10**9, False)
+    assert steps == 0 and residual <= 1e-12
+    p, y, worst, steps = newton(local, zero, local.velocity(zero), np.inf, 0.0)
+    assert 1 <= steps <= delassus.NEWTON_STEPS and worst < 1e-12 * np.abs(local.y0).max()
+    np.testing.assert_allclose(p, pgs, rtol=0.0, atol=1e-9 * np.abs(p).max())
+    np.testing.assert_allclose(y, local.velocity(p), rtol=0.0, atol=1e-12)
+
+
+def test_residual_and_projection() -> None:
+    """The residual is that of its definition, and projection puts forces in their cones."""
+    rng = np.random.default_rng(3)
+    for d in (2, 3):
+        local = random_problem(rng, d, 15)
+        p = rng.standard_normal((15, d))
+        y = local.velocity(p)
+        np.testing.assert_allclose(y, local.y0 + (local.Wl @ p.ravel()).reshape(15, d))
+        z = p[:, 1:] - y[:, 1:] / local.alpha[:, None]
+        norm = np.linalg.norm(z, axis=1)
+        shrink = np.minimum(local.mu * p[:, 0] / np.where(norm > 0, norm, 1.0), 1.0)
+        expected = np.hypot(
+            np.minimum(local.wnn * p[:, 0], y[:, 0] + local.rate),
+            local.alpha * np.linalg.norm(p[:, 1:] - z * shrink[:, None], axis=1),
+        )
+        np.testing.assert_allclose(local.residual(p, y), expected, rtol=1e-14)
+        projected = p.copy()
+        assert local.project(projected) and not local.project(projected.copy())
+        radius = local.mu * np.maximum(p[:, 0], 0.0)
+        assert np.all(projected[:, 0] == np.maximum(p[:, 0], 0.0))
+        assert np.all(np.linalg.norm(projected[:, 1:], axis=1) <= radius * (1 + 1e-15))
+
+
+def test_singular_newton_matrix_falls_back_to_pgs() -> None:
+    """Two contacts on the same DOFs but not flagged redundant: the LU meets a singular
+    matrix, newton_step raises, and solve goes on with PGS."""
+    Wl = np.kron(np.ones((2, 2)), np.eye(2))
+    local = Delassus(Wl, -np.ones((2, 2)), np.zeros(2), np.ones(2), False)
+    with pytest.raises(np.linalg.LinAlgError):
+        local.newton_step(np.zeros((2, 2)), local.velocity(np.zeros((2, 2))))
+    p, sweeps, steps, residual = solve(local, np.zeros((2, 2)), 1e-10, 100, 25, True)
+    assert steps == 0 and sweeps == 1 and residual == 0.0
+    np.testing.assert_allclose(local.velocity(p)[:, 0], 0.0, atol=1e-15)
+
+
+def test_eigen2_and_disk_minimizer() -> None:
+    """dlaev2 on 2 x 2 blocks matches eigh, and the disk minimizer meets its optimality
+    conditions (on the circle, (diag(l) + g I) x = -c with g >= 0)."""
+    rng = np.random.default_rng(4)
+    for scale in (1.0, 1e-8, 1e6):
+        a, b, c = scale * rng.standard_normal(3)
+        l1, l2, c1, s1 = delassus._eigen2(a, b, c)
+        S = np.array([[a, b], [b, c]])
+        np.testing.assert_allclose(sorted([l1, l2]), np.linalg.eigvalsh(S), atol=1e-15 * scale)
+        np.testing.assert_allclose(S @ [c1, s1], l1 * np.array([c1, s1]), atol=1e-14 * scale)
+        lam = np.abs([a, c]) + 1e-3 * scale
+        linear = scale * rng.standard_normal(2)
+        radius = 0.1 * np.linalg.norm(linear / lam)  # the free minimizer -linear/lam is outside
+        x = np.array(delassus._disk_minimizer(lam[0], lam[1], linear[0], linear[1], radius))
+        np.testing.assert_allclose(np.linalg.norm(x), radius, rtol=1e-14)
+        multiplier = -(linear + lam * x) / x
+        np.testing.assert_allclose(multiplier[0], multiplier[1], rtol=1e-9)
+        assert multiplier[0] > 0.0
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_newton_step_converges_quadratically(d: int) -> None:
+    """From near the solution (same statuses, and small forces on separated contacts) one
+    step is exact in 2D (the equations are then linear) and squares the error in 3D."""
+    rng = np.random.default_rng(20 + d)
+    for _ in range(5):
+        local = random_problem(rng, d, 20)
+        exact = solve(local, np.zeros((20, d)), 1e-12, 2000, 25, False)[0]
+        for _ in range(3):
+            exact = local.newton_step(exact, local.velocity(exact))
+        separated = exact[:, 0] == 0.0
+        assert separated.any() and not separated.all()
+        size = np.abs(exact).max()
+        for eps in (1e-5, 1e-7):
+            start = exact + eps * size * rng.standard_normal(exact.shape)
+            step = local.newton_step(start, local.velocity(start))
+            error = np.abs(step - exact).max() / size
+            assert error < (1e-13 if d == 2 else 200 * eps**2 + 1e-13), (eps, error)
+
+
+def test_pgs_sweep_solves_a_decoupled_contact() -> None:
+    """One 3D contact whose normal and tangential rows are decoupled: one sweep gives its
+    exact forces, sticking (y = 0) or sliding (p_t = -mu p_n y_t/|y_t|)."""
+    T = np.array([[2.0, 0.7], [0.7, 1.0]])
+    Wl = np.zeros((3, 3))
+    Wl[0, 0], Wl[1:, 1:] = 0.5, T
+    y0 = np.array([[-1.0, 0.3, -0.8]])
+    for mu, sticks in ((10.0, True), (0.1, False)):
+        local = Delassus(Wl, y0, np.zeros(1), np.array([mu]), False)
+        p, y = np.zeros((1, 3)), y0.copy()
+        constants = delassus._sweep_constants(Wl, 3, local.floor)
+        delassus._pgs_sweep(
+            np.ascontiguousarray(Wl.T), local.rate, local.mu, local.wnn, constants, p, y
+        )
+        np.testing.assert_allclose(y, local.velocity(p), atol=1e-15)
+        assert p[0, 0] == 2.0 and abs(y[0, 0]) < 1e-15
+        if sticks:
+            np.testing.assert_allclose(y[0, 1:], 0.0, atol=1e-15)
+        else:
+            slip = y[0, 1:] / np.linalg.norm(y[0, 1:])
+            np.testing.assert_allclose(p[0, 1:], -mu * p[0, 0] * slip, atol=1e-14)
