@@ -50,15 +50,36 @@ _DOUBLE = ord("d")
 _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
 
 
+@numba.njit(cache=True)
 def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """W (k, k) in contact frames (c, d, d): Wl[i a, j b] = frames[i, a] . W[i, j] . frames[j, b].
 
-    Two block-diagonal products T W and T (T W)^T, each a batched (d x d) @ (d x k) matmul.
+    Two block-diagonal products, L = T W (rows) then Wl = L T^T (columns).
     """
-    c, d = frames.shape[:2]
+    c, d = frames.shape[0], frames.shape[1]
     k = c * d
-    left = np.matmul(frames, W.reshape(c, d, k)).reshape(k, k)
-    return np.ascontiguousarray(np.matmul(frames, left.T.reshape(c, d, k)).reshape(k, k).T)
+    left = np.zeros((k, k))
+    for i in range(c):
+        for a in range(d):
+            out = left[i * d + a]
+            for r in range(d):
+                f, row = frames[i, a, r], W[i * d + r]
+                for column in range(k):
+                    out[column] += f * row[column]
+    Wl = np.empty((k, k))
+    for row in range(k):
+        source, out = left[row], Wl[row]
+        for j in range(c):
+            s = j * d
+            if d == 2:
+                x, y = source[s], source[s + 1]
+                out[s] = x * frames[j, 0, 0] + y * frames[j, 0, 1]
+                out[s + 1] = x * frames[j, 1, 0] + y * frames[j, 1, 1]
+            else:
+                x, y, z = source[s], source[s + 1], source[s + 2]
+                for b in range(3):
+                    out[s + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
+    return Wl
 
 
 class Delassus:

@@ -35,6 +35,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -108,14 +109,37 @@ class _Factored:
         """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
         return self.responses.rows[self.response_slots(dofs, hth)].T
 
-    def respond(self, dofs: np.ndarray, forces: np.ndarray, hth: float) -> np.ndarray:
-        """Change of w [m/s] under `forces` [N] on these DOFs, shape (n_dofs,)."""
-        return forces @ self.responses.rows[self.response_slots(dofs, hth)]
+    def add_response(self, w: np.ndarray, dofs: np.ndarray, forces: np.ndarray, hth: float) -> None:
+        """w += the change of w [m/s] under `forces` [N] on these DOFs, in place."""
+        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
+        _add_rows(w, self.responses.rows, slots, forces)
 
     def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """The block of `response` on its own DOFs, shape (len(dofs), len(dofs))."""
-        slots = self.response_slots(dofs, hth)
-        return self.responses.rows[slots[None, :], np.asarray(dofs)[:, None]]
+        dofs = np.asarray(dofs, np.int64)
+        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
+        return _block(self.responses.rows, slots, dofs)
+
+
+@numba.njit(cache=True)
+def _add_rows(w: np.ndarray, rows: np.ndarray, slots: np.ndarray, forces: np.ndarray) -> None:
+    """w += sum_j forces[j] rows[slots[j]], in place (no gathered copy of the rows)."""
+    for j in range(slots.size):
+        f, row = forces[j], rows[slots[j]]
+        for i in range(w.size):
+            w[i] += f * row[i]
+
+
+@numba.njit(cache=True)
+def _block(rows: np.ndarray, slots: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """W[a, b] = rows[slots[b], dofs[a]]: the responses of these DOFs to forces on them."""
+    k = dofs.size
+    W = np.empty((k, k))
+    for b in range(k):
+        row = rows[slots[b]]
+        for a in range(k):
+            W[a, b] = row[dofs[a]]
+    return W
 
 
 @dataclass
@@ -296,7 +320,7 @@ class Implicit:
             contact_force = contact(context)
             touched = np.flatnonzero(contact_force)
             if touched.size:
-                w += fac.respond(touched, contact_force[touched], hth)
+                fac.add_response(w, touched, contact_force[touched], hth)
         if fac.fixed.size:
             reactions = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
             if contact_force is not None:
