@@ -136,13 +136,12 @@ class ContactSet:
 
     @classmethod
     def empty(cls, dim: int) -> ContactSet:
-        zeros = np.zeros(0)
-        return cls(
+        return cls.trusted(
             nodes=np.zeros(0, np.int64),
             normal=np.zeros((0, dim)),
-            gap=zeros,
+            gap=np.zeros(0),
             obstacle_velocity=np.zeros((0, dim)),
-            friction=zeros,
+            friction=np.zeros(0),
             obstacle=np.zeros(0, np.int64),
         )
 
@@ -229,6 +228,34 @@ def _frames(normal: np.ndarray) -> np.ndarray:
     return frames
 
 
+@numba.njit(cache=True)
+def _in_frames(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Components (c, d) of body-frame vectors (c, d) in each contact's frame (c, d, d)."""
+    c, d = vectors.shape
+    out = np.empty((c, d))
+    for i in range(c):
+        for a in range(d):
+            total = 0.0
+            for b in range(d):
+                total += frames[i, a, b] * vectors[i, b]
+            out[i, a] = total
+    return out
+
+
+@numba.njit(cache=True)
+def _from_frames(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Body-frame vectors (c, d) of components (c, d) given in each contact's frame."""
+    c, d = local.shape
+    out = np.empty((c, d))
+    for i in range(c):
+        for b in range(d):
+            total = 0.0
+            for a in range(d):
+                total += local[i, a] * frames[i, a, b]
+            out[i, b] = total
+    return out
+
+
 def contact_frames(normal: np.ndarray) -> np.ndarray:
     """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D, shape (c, dim, dim).
 
@@ -263,7 +290,7 @@ def _problem(
         local_dofs = (live[:, None] * dim + np.arange(dim)).ravel()
         Wl = Wl[np.ix_(local_dofs, local_dofs)]
         frames, relative, rate, mu, nodes = (x[live] for x in (frames, relative, rate, mu, nodes))
-    y0 = np.matmul(frames, relative[:, :, None])[:, :, 0]
+    y0 = _in_frames(frames, relative)
     redundant = bool(np.bincount(nodes).max() > 1)
     return live, frames, Delassus(Wl, y0, rate, mu, redundant)
 
@@ -312,11 +339,11 @@ def solve_contacts(
     if local is not None:
         start = np.zeros((live.size, dim))
         if warm_start is not None:
-            start = np.matmul(frames, np.asarray(warm_start, float)[live, :, None])[:, :, 0]
+            start = _in_frames(frames, np.asarray(warm_start, float)[live])
         p, sweeps, newton, residual = solve_delassus(
             local, start, rtol, max_iterations, newton_every, warm_start is not None
         )
-        forces[live] = np.matmul(p[:, None, :], frames)[:, 0]
+        forces[live] = _from_frames(frames, p)
     force = np.bincount(dofs, forces.ravel(), minlength=n_dofs)
     converged = residual <= rtol
     if not converged:

@@ -17,6 +17,12 @@ from softmj.coupling.detect import geom_table
 from softmj.coupling.record import BodyStep, Exchange
 from softmj.coupling.soft_body import SoftBody
 
+#: Shared read-only empties for steps without contacts or grasps.
+_NO_IDS = np.zeros(0, np.int64)
+_NO_VECTORS = np.zeros((0, 3))
+_NO_IDS.setflags(write=False)
+_NO_VECTORS.setflags(write=False)
+
 
 @numba.njit(cache=True)
 def _wrench_sums(
@@ -62,18 +68,21 @@ def body_step(
         record_state: keep a copy of the displacement u.
     """
     placement, state, dim = soft.placement, soft.state, soft.dim
-    positions = soft.positions()
+    rest = soft.spec.body.mesh.points
     if forces.size:
         active = np.flatnonzero(forces.any(axis=1))
         nodes = candidates.nodes[active]
         slots = candidates.obstacle[active]
         table = geom_table(soft.geoms)
         contact_geoms, contact_bodies = table.ids[slots], table.bodies[slots]
-        contact_points = placement.to_world(positions[nodes])
+        displaced = rest[nodes] + state.u.reshape(-1, dim)[nodes]
+        contact_points = placement.to_world(displaced)
         contact_forces = placement.vectors_to_world(forces[active])
+        total = placement.vectors_to_world(np.array([[nodal[c::dim].sum() for c in range(dim)]]))[0]
     else:
-        nodes = contact_geoms = contact_bodies = np.zeros(0, np.int64)
-        contact_points = contact_forces = np.zeros((0, 3))
+        nodes = contact_geoms = contact_bodies = _NO_IDS
+        contact_points = contact_forces = _NO_VECTORS
+        total = np.zeros(3)
     grasp_nodes, grasp_forces, grasp_geoms, grasp_bodies = [], [], [], []
     for grasp in soft.grasps.values():
         multipliers = state.multipliers.get(grasp.name)
@@ -85,13 +94,12 @@ def body_step(
         grasp_bodies.append(np.full(grasp.nodes.size, grasp.body))
     if grasp_nodes:
         held = np.concatenate(grasp_nodes)
-        grasp_points = placement.to_world(positions[held])
+        grasp_points = placement.to_world(rest[held] + state.u.reshape(-1, dim)[held])
         grasp_forces = placement.vectors_to_world(np.concatenate(grasp_forces))
         grasp_geoms, grasp_bodies = np.concatenate(grasp_geoms), np.concatenate(grasp_bodies)
     else:
-        grasp_points = grasp_forces = np.zeros((0, 3))
-        grasp_geoms = grasp_bodies = np.zeros(0, np.int64)
-    total = nodal.reshape(-1, dim).sum(axis=0)
+        grasp_points = grasp_forces = _NO_VECTORS
+        grasp_geoms = grasp_bodies = _NO_IDS
     step = BodyStep(
         contact_points=contact_points,
         contact_forces=contact_forces,
@@ -103,7 +111,7 @@ def body_step(
         grasp_geoms=grasp_geoms,
         grasp_bodies=grasp_bodies,
         u=state.u.copy() if record_state else None,
-        contact_total=placement.vectors_to_world(total[None, :])[0],
+        contact_total=total,
     )
     if grasp_bodies.size:
         owners = np.concatenate([contact_bodies, grasp_bodies])

@@ -111,6 +111,7 @@ class MujocoSide:
         self.model, self.data = model, data
         model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self._ours = np.zeros((model.nbody, 6))
+        self._ours_rows = np.zeros(model.nbody, bool)  # rows of _ours that are not zero
         self._mocap_ancestor = np.array([self._find_mocap_ancestor(b) for b in range(model.nbody)])
         nm = model.nmocap
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
@@ -257,6 +258,8 @@ class MujocoSide:
         its position since the end of the last step (and stays where it was put); one not
         moved at all has zero velocity.
         """
+        if not self.model.nmocap:
+            return
         d = self.data
         old_pos, old_quat = self._mocap_previous
         for index in np.flatnonzero(~self._mocap_explicit):
@@ -267,11 +270,15 @@ class MujocoSide:
 
     def end_step(self) -> None:
         """Forget this step's explicit mocap velocities; remember where mocap bodies are."""
+        if not self.model.nmocap:
+            return
         self._mocap_explicit[:] = False
         self._mocap_previous = (self.data.mocap_pos.copy(), self.data.mocap_quat.copy())
 
     def advance_mocap(self, h: float) -> None:
         """Move mocap bodies with an explicit velocity along it for h [s] (between substeps)."""
+        if not self._mocap_explicit.any():
+            return
         d = self.data
         for index in np.flatnonzero(self._mocap_explicit):
             w, v = self._mocap_velocity[index, :3], self._mocap_velocity[index, 3:]
@@ -297,9 +304,10 @@ class MujocoSide:
                 f"non-finite wrench on MuJoCo bodies {bad} at coupling step {step}; nothing "
                 "was written to MuJoCo"
             )
-        rows = np.any(wrenches != 0.0, axis=1) | np.any(self._ours != 0.0, axis=1)
-        self.data.xfrc_applied[rows] = wrenches[rows]
-        self._ours = wrenches.copy()
+        rows = (wrenches != 0.0).any(axis=1)
+        write = rows | self._ours_rows
+        self.data.xfrc_applied[write] = wrenches[write]
+        self._ours, self._ours_rows = wrenches.copy(), rows
 
     @property
     def applied(self) -> np.ndarray:
