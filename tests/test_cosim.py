@@ -279,7 +279,9 @@ def test_soft_divergence_names_body_and_step_and_spares_mujoco() -> None:
     soft = cosim.soft("block")
     soft.add_load("blow", np.arange(3), np.full((3, 2), 1e300))
     before = cosim.mujoco.data.xfrc_applied.copy()
-    with pytest.raises(DivergenceError, match=r"body 'block' diverged at step 4 .*nothing was sent to MuJoCo"):
+    with pytest.raises(
+        DivergenceError, match=r"body 'block' diverged at step 4 .*nothing was sent to MuJoCo"
+    ):
         cosim.step()
     d = cosim.mujoco.data
     assert np.all(np.isfinite(d.xfrc_applied)) and np.array_equal(d.xfrc_applied, before)
@@ -555,7 +557,7 @@ def test_mesh_geom_is_touched_through_its_convex_hull() -> None:
             np.zeros_like(soft.positions()),
             soft.boundary,
             [info],
-            [cosim.geom_state(info)],
+            cosim.geom_states([info]),
             margin=1e-3,
             dt=1e-3,
         )

@@ -14,6 +14,8 @@ centre of an ellipsoid) and per-point sizes are checked on the public functions.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 
@@ -28,9 +30,23 @@ from softmj.core.shapes import (
     signed_distance,
     sphere_distance,
 )
-from softmj.coupling.detect import MIN_IN_PLANE, GeomState, find_candidates
+from softmj.coupling.detect import MIN_IN_PLANE, GeomStates, find_candidates
 from softmj.coupling.mujoco_side import GeomInfo
 from softmj.coupling.placement import Placement, rotation_about
+
+
+class GeomState(NamedTuple):
+    """One geom's pose and velocity (a row of GeomStates)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    linear: np.ndarray
+    angular: np.ndarray
+    rbound: float
+
+
+def _stacked(states: list[GeomState]) -> GeomStates:
+    return GeomStates(*(np.array(column, dtype=float) for column in zip(*states, strict=True)))
 
 
 def _geom(rng: np.random.Generator, kind: str, slot: int) -> tuple[GeomInfo, GeomState]:
@@ -94,9 +110,9 @@ def test_candidates_match_their_definition_for_every_kind(dim: int) -> None:
         kinds = [KINDS[(trial + i) % len(KINDS)] for i in range(3)]
         geoms, states = zip(*(_geom(rng, kind, i) for i, kind in enumerate(kinds)), strict=True)
         friction = None if trial % 2 else 0.6
-        args = (placement, positions, velocities, nodes, list(geoms), list(states), 2e-3, 1e-3)
-        found = find_candidates(*args, friction)
-        expected = _expected(*args, friction)
+        args = (placement, positions, velocities, nodes, list(geoms))
+        found = find_candidates(*args, _stacked(list(states)), 2e-3, 1e-3, friction)
+        expected = _expected(*args, list(states), 2e-3, 1e-3, friction)
         if not expected:
             assert found.size == 0
             continue

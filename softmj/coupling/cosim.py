@@ -30,7 +30,8 @@ import numpy as np
 
 from softmj.core.contact import ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
-from softmj.coupling.detect import GeomState, find_candidates
+from softmj.core.shapes import PLANE
+from softmj.coupling.detect import GeomStates, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
 from softmj.coupling.grasp import FingerMotion, Grasp, anchor
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, lookup, names
@@ -215,14 +216,13 @@ class CoSimulation:
             on = np.isin(c.obstacle, slots) & (np.abs(soft.last_forces).sum(axis=1) > 0)
             pushed = c.nodes[on]
         info = next((i for i in soft.geoms if i.id == g), None) or self.mujoco.geom(g)
-        state = self.geom_state(info)
         found = find_candidates(
             soft.placement,
             soft.positions(),
             np.zeros_like(soft.positions()),
             soft.boundary,
             [info],
-            [state],
+            self.geom_states([info]),
             self.grasp_margin,
             0.0,
         )
@@ -261,23 +261,24 @@ class CoSimulation:
 
     # Stepping --------------------------------------------------------------------------------
 
-    def geom_state(self, info: GeomInfo) -> GeomState:
-        """Pose, velocity and bounding radius of a geom now (world frame)."""
-        position, rotation = self.mujoco.geom_pose(info.id)
-        angular, linear = self.mujoco.geom_velocity(info.id)
-        rbound = float(self.mujoco.model.geom_rbound[info.id]) if info.kind != "plane" else 0.0
-        return GeomState(position, rotation, linear, angular, rbound)
+    def geom_states(self, geoms: Sequence[GeomInfo]) -> GeomStates:
+        """Poses, velocities and bounding radii of these geoms now (world frame)."""
+        table, d = geom_table(geoms), self.mujoco.data
+        ids = table.ids
+        angular, linear = self.mujoco.geom_velocities(ids)
+        rbound = np.where(table.kinds == PLANE, 0.0, self.mujoco.model.geom_rbound[ids])
+        return GeomStates(
+            d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3), linear, angular, rbound
+        )
 
     def step(self) -> StepRecord:
         """One coupling step (see the module docstring)."""
         side, dt = self.mujoco, self.dt
         tick = clock.perf_counter()
         side.begin_step(dt)
-        states: dict[int, GeomState] = {}
+        states = {}
         for soft in self.bodies.values():
-            for info in soft.geoms:
-                if info.id not in states:
-                    states[info.id] = self.geom_state(info)
+            states[soft.name] = self.geom_states(soft.geoms)
             for grasp in soft.grasps.values():
                 grasp.motion.update(self._motion(grasp.body))
         xipos = side.data.xipos.copy()
@@ -286,7 +287,7 @@ class CoSimulation:
         record = StepRecord(t=self.time, step=self.step_index)
         self.timings.exchange += clock.perf_counter() - tick
         for soft in self.bodies.values():
-            body_step = self._soft_step(soft, [states[i.id] for i in soft.geoms], xipos)
+            body_step = self._soft_step(soft, states[soft.name], xipos)
             tick = clock.perf_counter()
             for exchange in body_step.exchanges:
                 wrenches[exchange.body] += exchange.applied
@@ -309,7 +310,7 @@ class CoSimulation:
             self.records.append(record)
         return record
 
-    def _soft_step(self, soft: SoftBody, states: list[GeomState], xipos: np.ndarray) -> BodyStep:
+    def _soft_step(self, soft: SoftBody, states: GeomStates, xipos: np.ndarray) -> BodyStep:
         dim, dt = soft.dim, self.dt
         tick = clock.perf_counter()
         held = soft.held_nodes()

@@ -46,20 +46,20 @@ MIN_IN_PLANE = 0.5
 
 
 @dataclass(frozen=True)
-class GeomState:
-    """Pose and velocity of a geom at the start of a coupling step (world frame).
+class GeomStates:
+    """Poses and velocities of a list of geoms at the start of a coupling step (world frame).
 
     Attributes:
-        position: geom origin [m], shape (3,). rotation: geom axes as columns, shape (3, 3).
-        linear: velocity of the origin [m/s], shape (3,). angular: [rad/s], shape (3,).
-        rbound: bounding-sphere radius [m] (0 for planes: infinite).
+        position: geom origins [m], shape (g, 3). rotation: geom axes as columns, (g, 3, 3).
+        linear: velocities of the origins [m/s], shape (g, 3). angular: [rad/s], (g, 3).
+        rbound: bounding-sphere radii [m], shape (g,) (0 for planes: infinite).
     """
 
     position: np.ndarray
     rotation: np.ndarray
     linear: np.ndarray
     angular: np.ndarray
-    rbound: float
+    rbound: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -291,7 +291,7 @@ def find_candidates(
     velocities: np.ndarray,
     nodes: np.ndarray,
     geoms: list[GeomInfo],
-    states: list[GeomState],
+    states: GeomStates,
     margin: float,
     dt: float,
     friction: float | None = None,
@@ -316,8 +316,8 @@ def find_candidates(
     dim = placement.dim
     if np.shape(positions)[1:] != (dim,) or np.shape(velocities) != np.shape(positions):
         raise CouplingError(f"positions and velocities must have shape (n, {dim})")
-    if len(states) != len(geoms):
-        raise CouplingError(f"{len(geoms)} geoms but {len(states)} geom states")
+    if states.rbound.shape != (len(geoms),):
+        raise CouplingError(f"{len(geoms)} geoms but {states.rbound.shape} geom states")
     table = geom_table(geoms)
     body = (
         np.ascontiguousarray(positions, dtype=float),
@@ -328,11 +328,11 @@ def find_candidates(
     )
     shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
     motion = (
-        np.array([s.position for s in states], dtype=float),
-        np.array([s.rotation for s in states], dtype=float),
-        np.array([s.linear for s in states], dtype=float),
-        np.array([s.angular for s in states], dtype=float),
-        np.array([s.rbound for s in states], dtype=float),
+        states.position,
+        states.rotation,
+        states.linear,
+        states.angular,
+        states.rbound,
         float(margin),
         float(dt),
     )
@@ -349,5 +349,12 @@ def find_candidates(
     found = _candidates(
         body, shapes, motion, body_friction, float(MIN_IN_PLANE), convex_gap, convex_normal
     )
-    names = ("nodes", "normal", "gap", "obstacle_velocity", "friction", "obstacle")
-    return ContactSet.trusted(**dict(zip(names, found, strict=True)))
+    nodes, normal, gap, velocity, mu, obstacle = found
+    return ContactSet.trusted(
+        nodes=nodes,
+        normal=normal,
+        gap=gap,
+        obstacle_velocity=velocity,
+        friction=mu,
+        obstacle=obstacle,
+    )

@@ -112,7 +112,7 @@ class MujocoSide:
         model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self._ours = np.zeros((model.nbody, 6))
         self._ours_rows = np.zeros(model.nbody, bool)  # rows of _ours that are not zero
-        self._mocap_ancestor = np.array([self._find_mocap_ancestor(b) for b in range(model.nbody)])
+        self._mocap_ancestors = [self._find_mocap_ancestor(b) for b in range(model.nbody)]
         nm = model.nmocap
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
         self._mocap_explicit = np.zeros(nm, bool)
@@ -196,7 +196,7 @@ class MujocoSide:
     def _velocity(self, obj: int, index: int, origin: np.ndarray, body: int) -> np.ndarray:
         out = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, self.data, obj, index, out, 0)
-        ancestor = self._mocap_ancestor[body]
+        ancestor = self._mocap_ancestors[body]
         if ancestor >= 0:
             w_m, v_m = np.split(self._mocap_velocity[self.model.body_mocapid[ancestor]], 2)
             out[:3] += w_m
@@ -209,6 +209,14 @@ class MujocoSide:
             mujoco.mjtObj.mjOBJ_GEOM, g, self.data.geom_xpos[g], int(self.model.geom_bodyid[g])
         )
         return out[:3], out[3:]
+
+    def geom_velocities(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Angular (g, 3) [rad/s] and linear (g, 3) [m/s] velocities of geoms `ids` at their
+        origins, world axes."""
+        angular, linear = np.empty((ids.size, 3)), np.empty((ids.size, 3))
+        for row, g in enumerate(ids.tolist()):
+            angular[row], linear[row] = self.geom_velocity(g)
+        return angular, linear
 
     def body_velocity(self, b: int) -> tuple[np.ndarray, np.ndarray]:
         """Angular (3,) and linear (3,) velocity of body b's frame origin, world axes."""
