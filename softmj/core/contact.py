@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from softmj.core.delassus import HELD_COMPLIANCE, Delassus, local_delassus
+from softmj.core.delassus import Delassus, local_problem
 from softmj.core.delassus import solve as solve_delassus
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
@@ -276,12 +276,10 @@ def _problem(
     if c == 0:
         return np.zeros(0, np.int64), np.zeros((0, dim, dim)), None
     frames = contact_frames(contacts.normal)
-    Wl = local_delassus(context.delassus(dofs), frames)
-    compliance = Wl.diagonal()[::dim]
-    live = np.flatnonzero(compliance > HELD_COMPLIANCE * max(float(compliance.max()), 0.0))
+    relative = context.w_free[dofs].reshape(c, dim) - contacts.obstacle_velocity
+    Wl, y0, live = local_problem(context.delassus(dofs), frames, relative)
     if live.size == 0:
         return live, frames[live], None
-    relative = context.w_free[dofs].reshape(c, dim) - contacts.obstacle_velocity
     rate = contacts.gap / context.dt
     if max_push_out_speed is not None:
         rate = np.maximum(rate, -positive(max_push_out_speed, "max_push_out_speed", CouplingError))
@@ -289,8 +287,7 @@ def _problem(
     if live.size < c:
         local_dofs = (live[:, None] * dim + np.arange(dim)).ravel()
         Wl = Wl[np.ix_(local_dofs, local_dofs)]
-        frames, relative, rate, mu, nodes = (x[live] for x in (frames, relative, rate, mu, nodes))
-    y0 = _in_frames(frames, relative)
+        frames, y0, rate, mu, nodes = (x[live] for x in (frames, y0, rate, mu, nodes))
     redundant = bool(np.bincount(nodes).max() > 1)
     return live, frames, Delassus(Wl, y0, rate, mu, redundant)
 
@@ -337,13 +334,18 @@ def solve_contacts(
     residual = 0.0
     live, frames, local = _problem(context, contacts, dofs, max_push_out_speed)
     if local is not None:
+        every = live.size == c
         start = np.zeros((live.size, dim))
         if warm_start is not None:
-            start = _in_frames(frames, np.asarray(warm_start, float)[live])
+            warm = np.asarray(warm_start, float)
+            start = _in_frames(frames, warm if every else warm[live])
         p, sweeps, newton, residual = solve_delassus(
             local, start, rtol, max_iterations, newton_every, warm_start is not None
         )
-        forces[live] = _from_frames(frames, p)
+        if every:
+            forces = _from_frames(frames, p)
+        else:
+            forces[live] = _from_frames(frames, p)
     force = np.bincount(dofs, forces.ravel(), minlength=n_dofs)
     converged = residual <= rtol
     if not converged:
@@ -391,11 +393,7 @@ class ContactSolver:
     def solve(self, context: StepContext, contacts: ContactSet, dim: int) -> ContactResult:
         keys = self._keys(contacts)
         last = self._keys_last
-        if (
-            keys.size == last.size
-            and self._forces.shape[1:] == (dim,)
-            and np.array_equal(keys, last)
-        ):
+        if keys.size == last.size and self._forces.shape[1:] == (dim,) and (keys == last).all():
             warm = self._forces  # the same contacts as last step, in the same order
         else:
             warm = np.zeros((keys.size, dim))

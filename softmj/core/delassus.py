@@ -82,6 +82,34 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     return Wl
 
 
+@numba.njit(cache=True)
+def local_problem(
+    W: np.ndarray, frames: np.ndarray, relative: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A step's contact problem in contact frames, in one compiled call: Wl = local_delassus(W,
+    frames), the free relative velocities y0 (c, d) in the frames of `relative` (c, d) (body
+    frame), and the contacts not on held DOFs: those whose normal compliance exceeds
+    HELD_COMPLIANCE times the largest (and 0)."""
+    Wl = local_delassus(W, frames)
+    c, d = relative.shape
+    y0 = np.empty((c, d))
+    largest = 0.0
+    for i in range(c):
+        largest = max(largest, Wl[i * d, i * d])
+        for a in range(d):
+            total = 0.0
+            for b in range(d):
+                total += frames[i, a, b] * relative[i, b]
+            y0[i, a] = total
+    live = np.empty(c, np.int64)
+    count = 0
+    for i in range(c):
+        if Wl[i * d, i * d] > HELD_COMPLIANCE * largest:
+            live[count] = i
+            count += 1
+    return Wl, y0, live[:count]
+
+
 class Delassus:
     """The Delassus problem in contact frames: y = y0 + Wl p, rows (n, t...) per contact.
 
