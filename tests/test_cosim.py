@@ -229,6 +229,41 @@ def test_mocap_geom_carries_trajectory_velocity() -> None:
     np.testing.assert_allclose(cosim.mujoco.data.mocap_pos[0], [0.05, 0.0, 0.1], atol=1e-12)
 
 
+def test_geom_velocities_match_mj_object_velocity_per_geom() -> None:
+    """The batched geom velocities (from cvel) equal MuJoCo's mj_objectVelocity, geom by geom,
+    on the gripper's moving joints and under a moving mocap body."""
+    xml = """
+    <mujoco><worldbody>
+      <body name="hand" mocap="true" pos="0 0 0.1">
+        <geom name="ball" type="sphere" size="0.01" pos="0.02 0 0"/></body>
+      <body name="arm" pos="0 0 0.3"><joint type="hinge" axis="0 1 0"/>
+        <geom name="rod" type="capsule" size="0.01 0.05" pos="0.05 0 0"/>
+        <body pos="0.1 0 0"><joint type="slide" axis="1 0 0"/>
+          <geom name="tip" type="box" size="0.01 0.01 0.01" pos="0 0.01 0"/></body></body>
+    </worldbody></mujoco>"""
+    rng = np.random.default_rng(3)
+    for model in (mujoco.MjModel.from_xml_string(xml), grasp_lift_3d.build("elastic", 1e-3)):
+        cosim = model if isinstance(model, CoSimulation) else CoSimulation(model, [])
+        side = cosim.mujoco
+        m, d = side.model, side.data
+        d.qvel[:] = rng.normal(size=m.nv)
+        if m.nmocap:
+            side.set_mocap(
+                side.id("body", "hand"),
+                [0, 0, 0.1],
+                velocity=[0.3, -0.2, 0.1],
+                angular_velocity=[1.0, 2.0, -0.5],
+            )
+        mujoco.mj_forward(m, d)
+        ids = np.arange(m.ngeom)
+        angular, linear = side.geom_velocities(ids, m.geom_bodyid[ids].astype(np.int64))
+        for g in ids:
+            w, v = side.geom_velocity(int(g))
+            np.testing.assert_allclose(angular[g], w, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(linear[g], v, rtol=0, atol=1e-13)
+        assert np.abs(linear).max() > 0.1
+
+
 # Names, divergence, NaN guards ----------------------------------------------------------------
 
 

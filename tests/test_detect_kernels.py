@@ -36,7 +36,7 @@ from softmj.coupling.placement import Placement, rotation_about
 
 
 class GeomState(NamedTuple):
-    """One geom's pose and velocity (a row of GeomStates)."""
+    """One geom's pose and velocity (a row of GeomStates) and its bounding radius (GeomInfo)."""
 
     position: np.ndarray
     rotation: np.ndarray
@@ -46,18 +46,20 @@ class GeomState(NamedTuple):
 
 
 def _stacked(states: list[GeomState]) -> GeomStates:
-    return GeomStates(*(np.array(column, dtype=float) for column in zip(*states, strict=True)))
+    columns = list(zip(*states, strict=True))[:4]
+    return GeomStates(*(np.array(column, dtype=float) for column in columns))
 
 
 def _geom(rng: np.random.Generator, kind: str, slot: int) -> tuple[GeomInfo, GeomState]:
     """A random geom of this kind near the origin, turned and moving."""
     size = rng.uniform(0.01, 0.04, 3)
     hull = Hull.of(rng.normal(size=(12, 3)) * 0.03) if kind == "convex" else None
-    info = GeomInfo(slot, f"g{slot}", kind, size, float(rng.uniform(0.1, 1.0)), slot, hull)
-    rotation = rotation_about(rng.normal(size=3), rng.uniform(0, np.pi))
     rbound = {"plane": 0.0, "sphere": size[0], "capsule": size[0] + size[1]}.get(
         kind, float(np.linalg.norm(size)) if hull is None else 0.1
     )
+    friction = float(rng.uniform(0.1, 1.0))
+    info = GeomInfo(slot, f"g{slot}", kind, size, friction, slot, rbound, hull)
+    rotation = rotation_about(rng.normal(size=3), rng.uniform(0, np.pi))
     state = GeomState(
         rng.normal(size=3) * 0.02, rotation, rng.normal(size=3), rng.normal(size=3) * 5, rbound
     )

@@ -30,7 +30,6 @@ import numpy as np
 
 from softmj.core.contact import ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
-from softmj.core.shapes import PLANE
 from softmj.coupling.detect import GeomStates, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
 from softmj.coupling.grasp import FingerMotion, Grasp, anchor
@@ -262,14 +261,11 @@ class CoSimulation:
     # Stepping --------------------------------------------------------------------------------
 
     def geom_states(self, geoms: Sequence[GeomInfo]) -> GeomStates:
-        """Poses, velocities and bounding radii of these geoms now (world frame)."""
+        """Poses and velocities of these geoms now (world frame)."""
         table, d = geom_table(geoms), self.mujoco.data
         ids = table.ids
-        angular, linear = self.mujoco.geom_velocities(ids)
-        rbound = np.where(table.kinds == PLANE, 0.0, self.mujoco.model.geom_rbound[ids])
-        return GeomStates(
-            d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3), linear, angular, rbound
-        )
+        angular, linear = self.mujoco.geom_velocities(ids, table.bodies)
+        return GeomStates(d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3), linear, angular)
 
     def step(self) -> StepRecord:
         """One coupling step (see the module docstring)."""

@@ -52,14 +52,12 @@ class GeomStates:
     Attributes:
         position: geom origins [m], shape (g, 3). rotation: geom axes as columns, (g, 3, 3).
         linear: velocities of the origins [m/s], shape (g, 3). angular: [rad/s], (g, 3).
-        rbound: bounding-sphere radii [m], shape (g,) (0 for planes: infinite).
     """
 
     position: np.ndarray
     rotation: np.ndarray
     linear: np.ndarray
     angular: np.ndarray
-    rbound: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -71,6 +69,7 @@ class GeomTable:
         kinds: shape kind codes (softmj.core.shapes.KIND_CODES), shape (g,).
         sizes: geom_size [m], shape (g, 3). friction: sliding friction, shape (g,).
         lower, upper: corners of a box holding each shape in its frame [m], shape (g, 3).
+        rbound: bounding-sphere radii [m], shape (g,) (0 for planes).
         convex: positions in `geoms` of the convex (mesh) geoms, shape (c,).
     """
 
@@ -82,6 +81,7 @@ class GeomTable:
     friction: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    rbound: np.ndarray
     convex: np.ndarray
 
 
@@ -117,6 +117,7 @@ def _table(geoms: tuple[GeomInfo, ...]) -> GeomTable:
         np.array([geom.friction for geom in geoms], dtype=float),
         np.array([b[0] for b in bounds]).reshape(-1, 3),
         np.array([b[1] for b in bounds]).reshape(-1, 3),
+        np.array([geom.rbound for geom in geoms], dtype=float),
         np.array([i for i, geom in enumerate(geoms) if geom.kind == "convex"], dtype=np.int64),
     )
 
@@ -316,8 +317,8 @@ def find_candidates(
     dim = placement.dim
     if np.shape(positions)[1:] != (dim,) or np.shape(velocities) != np.shape(positions):
         raise CouplingError(f"positions and velocities must have shape (n, {dim})")
-    if states.rbound.shape != (len(geoms),):
-        raise CouplingError(f"{len(geoms)} geoms but {states.rbound.shape} geom states")
+    if states.position.shape != (len(geoms), 3):
+        raise CouplingError(f"{len(geoms)} geoms but geom states of shape {states.position.shape}")
     table = geom_table(geoms)
     body = (
         np.ascontiguousarray(positions, dtype=float),
@@ -332,7 +333,7 @@ def find_candidates(
         states.rotation,
         states.linear,
         states.angular,
-        states.rbound,
+        table.rbound,
         float(margin),
         float(dt),
     )

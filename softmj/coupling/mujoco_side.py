@@ -20,6 +20,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import mujoco
+import numba
 import numpy as np
 
 from softmj.core.shapes import Hull
@@ -92,6 +93,8 @@ class GeomInfo:
         size: MuJoCo geom_size [m], shape (3,).
         friction: sliding friction coefficient (geom_friction[:, 0]).
         body: id of the body the geom is attached to (0 = world, static).
+        rbound: radius [m] of a sphere about the geom origin holding the shape (geom_rbound;
+            0 for planes: unbounded).
         hull: the convex hull of a mesh geom's vertices in the geom frame, meshes only.
     """
 
@@ -101,6 +104,7 @@ class GeomInfo:
     size: np.ndarray
     friction: float
     body: int
+    rbound: float
     hull: Hull | None = None
 
 
@@ -113,6 +117,7 @@ class MujocoSide:
         self._ours = np.zeros((model.nbody, 6))
         self._ours_rows = np.zeros(model.nbody, bool)  # rows of _ours that are not zero
         self._mocap_ancestors = [self._find_mocap_ancestor(b) for b in range(model.nbody)]
+        self._roots = np.array(model.body_rootid, dtype=np.int64)
         nm = model.nmocap
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
         self._mocap_explicit = np.zeros(nm, bool)
@@ -146,6 +151,7 @@ class MujocoSide:
             np.array(m.geom_size[index], dtype=float),
             float(m.geom_friction[index, 0]),
             int(m.geom_bodyid[index]),
+            0.0 if kind == "plane" else float(m.geom_rbound[index]),
             hull,
         )
 
@@ -210,12 +216,17 @@ class MujocoSide:
         )
         return out[:3], out[3:]
 
-    def geom_velocities(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Angular (g, 3) [rad/s] and linear (g, 3) [m/s] velocities of geoms `ids` at their
-        origins, world axes."""
-        angular, linear = np.empty((ids.size, 3)), np.empty((ids.size, 3))
-        for row, g in enumerate(ids.tolist()):
-            angular[row], linear[row] = self.geom_velocity(g)
+    def geom_velocities(self, ids: np.ndarray, bodies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Angular (g, 3) [rad/s] and linear (g, 3) [m/s] velocities of geoms `ids` (on bodies
+        `bodies`) at their origins, world axes: what `geom_velocity` gives, for many at once
+        (from cvel, the velocity about each tree's centre of mass, as mj_objectVelocity)."""
+        d = self.data
+        angular, linear = _point_velocities(
+            d.cvel, d.subtree_com, self._roots, d.geom_xpos, ids, bodies
+        )
+        for row, body in enumerate(bodies.tolist()):
+            if self._mocap_ancestors[body] >= 0:
+                angular[row], linear[row] = self.geom_velocity(int(ids[row]))
         return angular, linear
 
     def body_velocity(self, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -377,6 +388,29 @@ class MujocoSide:
             return ""
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[dof]))
         return f" (joint {name!r})" if name else ""
+
+
+@numba.njit(cache=True)
+def _point_velocities(
+    cvel: np.ndarray,
+    com: np.ndarray,
+    roots: np.ndarray,
+    points: np.ndarray,
+    ids: np.ndarray,
+    bodies: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Angular and linear velocity at points[ids[i]] of bodies[i]: cvel[b] = [w, v] is the
+    velocity about com[roots[b]] (MuJoCo's cvel), so the point moves at v + w x (p - com)."""
+    angular, linear = np.empty((ids.size, 3)), np.empty((ids.size, 3))
+    for i in range(ids.size):
+        b, p, c = bodies[i], points[ids[i]], com[roots[bodies[i]]]
+        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
+        rx, ry, rz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+        angular[i, 0], angular[i, 1], angular[i, 2] = wx, wy, wz
+        linear[i, 0] = cvel[b, 3] + wy * rz - wz * ry
+        linear[i, 1] = cvel[b, 4] + wz * rx - wx * rz
+        linear[i, 2] = cvel[b, 5] + wx * ry - wy * rx
+    return angular, linear
 
 
 def finite(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
