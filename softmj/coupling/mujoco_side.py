@@ -118,6 +118,10 @@ class MujocoSide:
         self._ours_rows = np.zeros(model.nbody, bool)  # rows of _ours that are not zero
         self._mocap_ancestors = [self._find_mocap_ancestor(b) for b in range(model.nbody)]
         self._roots = np.array(model.body_rootid, dtype=np.int64)
+        # Views into MjData (its arrays never move), read every step.
+        self._state = (data.qpos, data.qvel)
+        self._warning_counts = data.warning.number
+        self._xfrc = data.xfrc_applied
         nm = model.nmocap
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
         self._mocap_explicit = np.zeros(nm, bool)
@@ -325,7 +329,7 @@ class MujocoSide:
             )
         rows = (wrenches != 0.0).any(axis=1)
         write = rows | self._ours_rows
-        self.data.xfrc_applied[write] = wrenches[write]
+        self._xfrc[write] = wrenches[write]
         self._ours, self._ours_rows = wrenches.copy(), rows
 
     @property
@@ -360,8 +364,9 @@ class MujocoSide:
 
     def _check(self, step: int, sub: int, t_before: float) -> None:
         d, m = self.data, self.model
-        finite = math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum()))
-        if finite and d.time >= t_before and not d.warning.number[_DIVERGENCE_INDEX].any():
+        qpos, qvel = self._state
+        finite = math.isfinite(float(qpos.sum()) + float(qvel.sum()))
+        if finite and d.time >= t_before and not self._warning_counts[_DIVERGENCE_INDEX].any():
             return
         problems = []
         for warning in _DIVERGENCE_WARNINGS:
