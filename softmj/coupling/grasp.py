@@ -14,6 +14,7 @@ their exact opposite goes to the finger body.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +47,7 @@ class FingerMotion:
         """Predicted world position (3,) and rotation (3, 3) at time t [s]."""
         h = t - self.t
         position = self.position + h * self.linear
-        rate = float(np.linalg.norm(self.angular))
+        rate = math.sqrt(float(self.angular @ self.angular))
         if rate == 0.0:
             return position, self.rotation
         return position, rotation_about(self.angular, rate * h) @ self.rotation
