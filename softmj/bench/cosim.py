@@ -7,7 +7,8 @@ the ratios are fair on a noisy machine:
    through their own `run`): the per-step split of `CoSimulation.timings` (MuJoCo step,
    contact detection, soft solve with the contacts, exchange), the coupling step over the
    bare soft step of the same body (the same Body stepped alone, gravity on, no contact),
-   and the grasp-lift's real-time factor (simulated time / wall time of the whole run).
+   and the grasp-lift's real-time factor (simulated time / wall time of the whole run);
+   without --quick also the push on two finer meshes, to show how the ratio goes with size.
 2. MuJoCo's own flex beside softmj: the same elastic tet mesh (a block with its base
    pinned) pushed by models/pusher.xml's finger along the same servo targets at the same
    dt, MuJoCo as a raw ``<flex dim="3">`` (built by `softmj.bench.flex.flex_xml`, contacts
@@ -55,6 +56,8 @@ FLEX_RADIUS = 1e-3  # [m], the flex's collision radius (its surface sits this fa
 PUSH_DEPTH = 4e-3  # [m], finger target below the block's top
 #: The BADQACC case (softmj.bench.flex.flex_badqacc_case): E [Pa], nu, rho, Rayleigh damping [s].
 BAD_E, BAD_NU, BAD_DENSITY, BAD_DAMPING = 1e4, 0.3, 1000.0, 0.01
+#: push_2d on finer meshes (nodes along x, z) and the simulated time of those runs [s].
+FINER_PUSH_NODES, FINER_PUSH_DURATION = ((49, 25), (97, 49)), 0.8
 
 
 # Part 1: the examples --------------------------------------------------------------------------
@@ -95,7 +98,7 @@ def example_cases(quick: bool) -> dict[str, tuple[Callable[[], dict], Callable[[
     push, grasp = example("push_2d"), example("grasp_lift_3d")
     push_duration = 0.5 if quick else 1.5
     grasp_hold, grasp_scale = (0.3, 0.4) if quick else (2.0, 1.0)
-    return {
+    cases = {
         "push_2d": (
             lambda: push.run(duration=push_duration),
             lambda: bare_step_seconds(push.build("three_element", DT), "block"),
@@ -105,6 +108,16 @@ def example_cases(quick: bool) -> dict[str, tuple[Callable[[], dict], Callable[[
             lambda: bare_step_seconds(grasp.build("three_element", DT), "cube"),
         ),
     }
+    # The push on finer meshes: how the ratio goes with the body's size (the contact set
+    # along the table grows with the mesh, and its dense solve with it).
+    for nodes in () if quick else FINER_PUSH_NODES:
+        cases[f"push_2d {nodes[0]}x{nodes[1]}"] = (
+            lambda nodes=nodes: push.run(duration=FINER_PUSH_DURATION, nodes=nodes),
+            lambda nodes=nodes: bare_step_seconds(
+                push.build("three_element", DT, nodes), "block", steps=100
+            ),
+        )
+    return cases
 
 
 def example_table(quick: bool, rounds: int) -> dict:
@@ -358,13 +371,13 @@ def report(result: dict) -> str:
     lines = [
         f"Coupling step cost at dt = {result['dt'] * 1e3:g} ms (best of {result['rounds']} "
         "interleaved rounds; ms per step)",
-        f"  {'example':<15}{'mujoco':>8}{'detect':>8}{'solve':>8}{'exchange':>9}{'total':>8}"
+        f"  {'example':<18}{'mujoco':>8}{'detect':>8}{'solve':>8}{'exchange':>9}{'total':>8}"
         f"{'bare':>8}{'total/bare':>11}{'soft/bare':>10}{'wall':>8}{'x real time':>12}",
     ]
     for name, row in result["examples"].items():
         s = row["ms_per_step"]
         lines.append(
-            f"  {name:<15}{s['mujoco']:>8.3f}{s['detect']:>8.3f}{s['solve']:>8.3f}"
+            f"  {name:<18}{s['mujoco']:>8.3f}{s['detect']:>8.3f}{s['solve']:>8.3f}"
             f"{s['exchange']:>9.3f}{s['total']:>8.3f}{row['bare_ms_per_step']:>8.3f}"
             f"{row['coupling_ratio']:>11.1f}{row['soft_side_ratio']:>10.1f}"
             f"{row['wall_ms_per_step']:>8.3f}{row['real_time_factor']:>12.2f}"
