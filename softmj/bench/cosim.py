@@ -122,8 +122,11 @@ def example_cases(quick: bool) -> dict[str, tuple[Callable[[], dict], Callable[[
 
 def example_table(quick: bool, rounds: int) -> dict:
     """The per-step split, the ratios to the bare step and the real-time factor per example
-    (the round with the least coupling step; the least bare step over the rounds)."""
+    (the round with the least coupling step; the least bare step over the rounds). A short
+    warm-up run first loads (or, on a fresh install, compiles) the numba kernels."""
     cases = example_cases(quick)
+    example("push_2d").run(duration=0.05)
+    example("grasp_lift_3d").run(hold=0.05, scale=0.2)
     best: dict[str, dict] = {}
     bare = dict.fromkeys(cases, math.inf)
     for _ in range(rounds):
