@@ -2,8 +2,9 @@
 
 Within an implicit step the contacts' relative velocities are affine in their forces,
 y = y0 + Wl p, with p and y of shape (c, d) in each contact's frame (n, t1, t2) and Wl the
-(k x k, k = c d) Delassus operator in those frames (`local_delassus`); the end-of-step gap
-rate of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
+(k x k, k = c d) Delassus operator in those frames (`local_delassus`; `local_problem` builds
+Wl, y0 and the contacts not on held DOFs in one call); the end-of-step gap rate of contact i is
+y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
 
 * `newton`: active-set (semismooth) Newton steps on the Alart-Curnier equations. The forces
   and velocities give each contact a status (separated, sticking, or sliding along a
