@@ -13,7 +13,9 @@ f_i = f_n,i n_i + f_t,i, the end-of-step conditions are
 (u_{n+1} = u_n + dt w, so g_i + dt n_i . r_i is the linearized gap at the end of the step).
 A gap already negative is removed within the step, optionally at a capped speed. The
 Delassus operator W = R[contact DOFs] (k x k, k = c dim) is built once per step from the
-cached response columns and expressed in each contact's frame (n, t1, t2).
+cached response rows and expressed in each contact's frame (n, t1, t2). The per-contact
+transforms (frames, vectors into and out of them) are small numba kernels: as numpy calls,
+their overhead was a large part of a coupling step.
 
 The problem is solved by `softmj.core.delassus`: with a warm start by active-set
 (semismooth) Newton, each contact separated, sticking or sliding along a direction, so one
@@ -203,6 +205,7 @@ def candidates(gaps: np.ndarray, margin: float) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _frames(normal: np.ndarray) -> np.ndarray:
+    """`contact_frames` of unit normals (c, dim), contiguous float64."""
     c, dim = normal.shape
     frames = np.empty((c, dim, dim))
     for i in range(c):

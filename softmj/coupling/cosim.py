@@ -272,7 +272,7 @@ class CoSimulation:
         side, dt = self.mujoco, self.dt
         tick = clock.perf_counter()
         side.begin_step(dt)
-        states = {}
+        states: dict[str, GeomStates] = {}
         for soft in self.bodies.values():
             states[soft.name] = self.geom_states(soft.geoms)
             for grasp in soft.grasps.values():

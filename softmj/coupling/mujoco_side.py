@@ -193,11 +193,6 @@ class MujocoSide:
             body = int(m.body_parentid[body])
         return -1
 
-    def geom_pose(self, g: int) -> tuple[np.ndarray, np.ndarray]:
-        """World position (3,) and rotation (3, 3) of geom g (columns: geom axes in world)."""
-        d = self.data
-        return d.geom_xpos[g].copy(), d.geom_xmat[g].reshape(3, 3).copy()
-
     def body_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
         """World position (3,) and rotation (3, 3) of body b's frame."""
         d = self.data
