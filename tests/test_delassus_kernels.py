@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from softmj.core import delassus
-from softmj.core.delassus import Delassus, local_delassus, newton, solve
+from softmj.core.delassus import Delassus, contact_frames, local_delassus, newton, solve
 
 
 def random_frames(rng: np.random.Generator, c: int, d: int) -> np.ndarray:
@@ -179,3 +179,24 @@ def test_pgs_sweep_solves_a_decoupled_contact() -> None:
         else:
             slip = y[0, 1:] / np.linalg.norm(y[0, 1:])
             np.testing.assert_allclose(p[0, 1:], -mu * p[0, 0] * slip, atol=1e-14)
+
+
+def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> None:
+    """Rows (n, t) in 2D and (n, t1, t2) in 3D: orthonormal, n first, det +1; in 3D t1 is
+    n x e for e the axis of n's smallest component (the first on a tie), normalized."""
+    rng = np.random.default_rng(5)
+    for d in (2, 3):
+        normal = rng.normal(size=(200, d))
+        if d == 3:
+            normal[:3] = [[0.0, 0.0, 1.0], [1.0, 1.0, 0.0], [1.0, 1.0, 1.0]]
+        normal /= np.linalg.norm(normal, axis=1)[:, None]
+        frames = contact_frames(normal)
+        eye = np.broadcast_to(np.eye(d), frames.shape)
+        np.testing.assert_allclose(frames @ frames.transpose(0, 2, 1), eye, atol=1e-15)
+        np.testing.assert_array_equal(frames[:, 0], normal)
+        np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-14)
+        if d == 3:
+            axis = np.eye(3)[np.argmin(np.abs(normal), axis=1)]
+            t1 = np.cross(normal, axis)
+            t1 /= np.linalg.norm(t1, axis=1)[:, None]
+            np.testing.assert_allclose(frames[:, 1], t1, atol=1e-15)

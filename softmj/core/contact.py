@@ -13,9 +13,9 @@ f_i = f_n,i n_i + f_t,i, the end-of-step conditions are
 (u_{n+1} = u_n + dt w, so g_i + dt n_i . r_i is the linearized gap at the end of the step).
 A gap already negative is removed within the step, optionally at a capped speed. The
 Delassus operator W = R[contact DOFs] (k x k, k = c dim) is built once per step from the
-cached response rows and expressed in each contact's frame (n, t1, t2). The per-contact
-transforms (frames, vectors into and out of them) are small numba kernels: as numpy calls,
-their overhead was a large part of a coupling step.
+cached response rows and expressed in each contact's frame (n, t1, t2). The frames,
+the problem in them and its solve are one compiled call (`softmj.core.delassus.solve_step`):
+as numpy calls, their overhead was a large part of a coupling step.
 
 The problem is solved by `softmj.core.delassus`: with a warm start by active-set
 (semismooth) Newton, each contact separated, sticking or sliding along a direction, so one
@@ -32,11 +32,9 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from softmj.core.delassus import Delassus, local_problem
-from softmj.core.delassus import solve as solve_delassus
+from softmj.core.delassus import solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
@@ -203,98 +201,6 @@ def candidates(gaps: np.ndarray, margin: float) -> np.ndarray:
     return np.flatnonzero(np.asarray(gaps) < margin)
 
 
-@numba.njit(cache=True)
-def _frames(normal: np.ndarray) -> np.ndarray:
-    """`contact_frames` of unit normals (c, dim), contiguous float64."""
-    c, dim = normal.shape
-    frames = np.empty((c, dim, dim))
-    for i in range(c):
-        x, y = normal[i, 0], normal[i, 1]
-        frames[i, 0] = normal[i]
-        if dim == 2:
-            frames[i, 1, 0], frames[i, 1, 1] = -y, x
-            continue
-        z = normal[i, 2]
-        ax, ay, az = abs(x), abs(y), abs(z)
-        if ax <= ay and ax <= az:  # n x e_0
-            t0, t1, t2 = 0.0, z, -y
-        elif ay <= az:  # n x e_1
-            t0, t1, t2 = -z, 0.0, x
-        else:  # n x e_2
-            t0, t1, t2 = y, -x, 0.0
-        length = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-        t0, t1, t2 = t0 / length, t1 / length, t2 / length
-        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = t0, t1, t2
-        frames[i, 2, 0] = y * t2 - z * t1
-        frames[i, 2, 1] = z * t0 - x * t2
-        frames[i, 2, 2] = x * t1 - y * t0
-    return frames
-
-
-@numba.njit(cache=True)
-def _in_frames(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Components (c, d) of body-frame vectors (c, d) in each contact's frame (c, d, d)."""
-    c, d = vectors.shape
-    out = np.empty((c, d))
-    for i in range(c):
-        for a in range(d):
-            total = 0.0
-            for b in range(d):
-                total += frames[i, a, b] * vectors[i, b]
-            out[i, a] = total
-    return out
-
-
-@numba.njit(cache=True)
-def _from_frames(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """Body-frame vectors (c, d) of components (c, d) given in each contact's frame."""
-    c, d = local.shape
-    out = np.empty((c, d))
-    for i in range(c):
-        for b in range(d):
-            total = 0.0
-            for a in range(d):
-                total += local[i, a] * frames[i, a, b]
-            out[i, b] = total
-    return out
-
-
-def contact_frames(normal: np.ndarray) -> np.ndarray:
-    """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D, shape (c, dim, dim).
-
-    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component (the first on a
-    tie), t2 = n x t1.
-    """
-    return _frames(np.ascontiguousarray(normal, dtype=float))
-
-
-def _problem(
-    context: StepContext,
-    contacts: ContactSet,
-    dofs: np.ndarray,
-    max_push_out_speed: float | None,
-) -> tuple[np.ndarray, np.ndarray, Delassus | None]:
-    """The contacts not on held DOFs, their frames and their Delassus problem (None if none)."""
-    c, dim = contacts.size, contacts.dim
-    if c == 0:
-        return np.zeros(0, np.int64), np.zeros((0, dim, dim)), None
-    frames = contact_frames(contacts.normal)
-    relative = context.w_free[dofs].reshape(c, dim) - contacts.obstacle_velocity
-    Wl, y0, live = local_problem(context.delassus(dofs), frames, relative)
-    if live.size == 0:
-        return live, frames[live], None
-    rate = contacts.gap / context.dt
-    if max_push_out_speed is not None:
-        rate = np.maximum(rate, -positive(max_push_out_speed, "max_push_out_speed", CouplingError))
-    mu, nodes = contacts.friction, contacts.nodes
-    if live.size < c:
-        local_dofs = (live[:, None] * dim + np.arange(dim)).ravel()
-        Wl = Wl[np.ix_(local_dofs, local_dofs)]
-        frames, y0, rate, mu, nodes = (x[live] for x in (frames, y0, rate, mu, nodes))
-    redundant = bool(np.bincount(nodes).max() > 1)
-    return live, frames, Delassus(Wl, y0, rate, mu, redundant)
-
-
 def solve_contacts(
     context: StepContext,
     contacts: ContactSet,
@@ -332,23 +238,27 @@ def solve_contacts(
     if c and contacts.dim != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
     dofs = (contacts.nodes[:, None] * dim + np.arange(dim)).ravel()
-    forces = np.zeros((c, dim))
-    sweeps = newton = 0
-    residual = 0.0
-    live, frames, local = _problem(context, contacts, dofs, max_push_out_speed)
-    if local is not None:
-        every = live.size == c
-        start = np.zeros((live.size, dim))
-        if warm_start is not None:
-            warm = np.asarray(warm_start, float)
-            start = _in_frames(frames, warm if every else warm[live])
-        p, sweeps, newton, residual = solve_delassus(
-            local, start, rtol, max_iterations, newton_every, warm_start is not None
+    forces, sweeps, newton, residual = np.zeros((c, dim)), 0, 0, 0.0
+    if c:
+        relative = context.w_free[dofs].reshape(c, dim) - contacts.obstacle_velocity
+        rate = contacts.gap / context.dt
+        if max_push_out_speed is not None:
+            cap = positive(max_push_out_speed, "max_push_out_speed", CouplingError)
+            rate = np.maximum(rate, -cap)
+        warm = forces if warm_start is None else np.asarray(warm_start, float)
+        forces, sweeps, newton, residual = solve_step(
+            context.delassus(dofs),
+            contacts.normal,
+            relative,
+            rate,
+            contacts.friction,
+            contacts.nodes,
+            warm,
+            rtol,
+            max_iterations,
+            newton_every,
+            warm_start is not None,
         )
-        if every:
-            forces = _from_frames(frames, p)
-        else:
-            forces[live] = _from_frames(frames, p)
     force = np.bincount(dofs, forces.ravel(), minlength=n_dofs)
     converged = residual <= rtol
     if not converged:

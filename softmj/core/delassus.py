@@ -52,6 +52,67 @@ _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11
 
 
 @numba.njit(cache=True)
+def contact_frames(normal: np.ndarray) -> np.ndarray:
+    """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D of unit normals (c, dim),
+    shape (c, dim, dim).
+
+    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component (the first on a
+    tie), t2 = n x t1.
+    """
+    c, dim = normal.shape
+    frames = np.empty((c, dim, dim))
+    for i in range(c):
+        x, y = normal[i, 0], normal[i, 1]
+        frames[i, 0] = normal[i]
+        if dim == 2:
+            frames[i, 1, 0], frames[i, 1, 1] = -y, x
+            continue
+        z = normal[i, 2]
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax <= ay and ax <= az:  # n x e_0
+            t0, t1, t2 = 0.0, z, -y
+        elif ay <= az:  # n x e_1
+            t0, t1, t2 = -z, 0.0, x
+        else:  # n x e_2
+            t0, t1, t2 = y, -x, 0.0
+        length = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        t0, t1, t2 = t0 / length, t1 / length, t2 / length
+        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = t0, t1, t2
+        frames[i, 2, 0] = y * t2 - z * t1
+        frames[i, 2, 1] = z * t0 - x * t2
+        frames[i, 2, 2] = x * t1 - y * t0
+    return frames
+
+
+@numba.njit(cache=True)
+def _in_frames(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Components (c, d) of body-frame vectors (c, d) in each contact's frame (c, d, d)."""
+    c, d = vectors.shape
+    out = np.empty((c, d))
+    for i in range(c):
+        for a in range(d):
+            total = 0.0
+            for b in range(d):
+                total += frames[i, a, b] * vectors[i, b]
+            out[i, a] = total
+    return out
+
+
+@numba.njit(cache=True)
+def _from_frames(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Body-frame vectors (c, d) of components (c, d) given in each contact's frame."""
+    c, d = local.shape
+    out = np.empty((c, d))
+    for i in range(c):
+        for b in range(d):
+            total = 0.0
+            for a in range(d):
+                total += local[i, a] * frames[i, a, b]
+            out[i, b] = total
+    return out
+
+
+@numba.njit(cache=True)
 def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """W (k, k) in contact frames (c, d, d): Wl[i a, j b] = frames[i, a] . W[i, j] . frames[j, b].
 
@@ -115,7 +176,7 @@ class Delassus:
     """The Delassus problem in contact frames: y = y0 + Wl p, rows (n, t...) per contact.
 
     p are the contact forces on the body [N] and y the relative velocities [m/s], both (c, d)
-    in the frames of `softmj.core.contact.contact_frames`; the end-of-step normal gap rate is
+    in the frames of `contact_frames`; the end-of-step normal gap rate is
     y_n + rate. Each contact's normal compliance wnn [m/(N s)] and largest tangential
     compliance alpha scale the residual and the Alart-Curnier equations.
     """
@@ -694,3 +755,84 @@ def _solve(
             if trial_residual < residual:
                 p[:], y, residual = trial, trial_y, trial_residual
     return p, sweeps, newton_steps, residual / scale if scale > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _has_repeats(values: np.ndarray) -> bool:
+    """True if some value occurs twice."""
+    ordered = np.sort(values)
+    for i in range(1, ordered.size):
+        if ordered[i] == ordered[i - 1]:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def solve_step(
+    W: np.ndarray,
+    normal: np.ndarray,
+    relative: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    nodes: np.ndarray,
+    warm: np.ndarray,
+    rtol: float,
+    max_iterations: int,
+    newton_every: int,
+    newton_first: bool,
+) -> tuple[np.ndarray, int, int, float]:
+    """One step's contacts from body-frame data, in one compiled call.
+
+    W (k, k) is the Delassus operator in the body frame, normal (c, d) the unit normals,
+    relative (c, d) the free relative velocities [m/s], rate (c,) the gap rates [m/s], mu (c,)
+    the friction, nodes (c,) the contacts' nodes (several contacts on a node make Wl singular)
+    and warm (c, d) the warm start (body frame, [N]). In the frames of the normals
+    (`contact_frames`), the contacts not on held DOFs (`local_problem`) are solved by `solve`;
+    returns the forces on the body (c, d) in the body frame (zero on held DOFs), the PGS
+    sweeps, the Newton steps and the relative residual.
+    """
+    c, d = relative.shape
+    frames = contact_frames(normal)
+    Wl, y0, live = local_problem(W, frames, relative)
+    forces = np.zeros((c, d))
+    if live.size == 0:
+        return forces, 0, 0, 0.0
+    if live.size < c:
+        rows = np.empty(live.size * d, np.int64)
+        for q in range(live.size):
+            for a in range(d):
+                rows[q * d + a] = live[q] * d + a
+        kept = np.empty((rows.size, rows.size))
+        for i in range(rows.size):
+            for j in range(rows.size):
+                kept[i, j] = Wl[rows[i], rows[j]]
+        Wl, frames, y0 = kept, frames[live], y0[live]
+        rate, mu, nodes, warm = rate[live], mu[live], nodes[live], warm[live]
+    wnn, alpha, floor = _compliances(Wl, d)
+    start = np.zeros((live.size, d))
+    for q in range(live.size):  # the warm start in the contact frames
+        for a in range(d):
+            for b in range(d):
+                start[q, a] += frames[q, a, b] * warm[q, b]
+    p, sweeps, newton_steps, residual = _solve(
+        Wl,
+        y0,
+        rate,
+        mu,
+        wnn,
+        alpha,
+        floor,
+        _has_repeats(nodes),
+        start,
+        rtol,
+        max_iterations,
+        newton_every,
+        newton_first,
+    )
+    for q in range(live.size):  # back to the body frame
+        for b in range(d):
+            total = 0.0
+            for a in range(d):
+                total += p[q, a] * frames[q, a, b]
+            forces[live[q], b] = total
+    return forces, sweeps, newton_steps, residual
