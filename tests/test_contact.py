@@ -481,6 +481,25 @@ def test_action_reaction_and_end_of_step_conditions() -> None:
     assert np.all(np.abs(ft) <= cs.friction * fn * (1 + 1e-9) + 1e-15)
 
 
+def test_contact_correction_by_rows_or_by_a_solve_agree(monkeypatch) -> None:
+    """The step adds the contact forces' effect on w from the cached response rows or, for
+    many contact DOFs on a large body, by one more back-substitution: the same w (round-off)."""
+    from softmj.core.integrators import implicit
+
+    runs = []
+    for limit in (2**62, 0):  # always rows, always the solve
+        monkeypatch.setattr(implicit, "ROWS_COMBINED_UP_TO", limit)
+        body = block_2d()
+        sim = Simulation(body, dt=2e-3, gravity=(0.0, -G))
+        contact = ObstacleContact(body, [StaticObstacle(kind="plane", friction=0.5)], margin=1e-3)
+        advance(sim, contact, 60)
+        runs.append(sim.state)
+    scale = np.abs(runs[0].u).max()
+    assert scale > 0 and contact.last.contacts.size > 5
+    np.testing.assert_allclose(runs[1].u, runs[0].u, rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(runs[1].w, runs[0].w, rtol=0, atol=1e-10 * np.abs(runs[0].w).max())
+
+
 def test_warm_start_and_contacts_that_leave(settled_block) -> None:
     """Warm-started from the last step, a settled block needs almost no sweep; solved cold,
     the same step needs many, for the same forces."""

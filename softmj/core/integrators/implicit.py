@@ -47,6 +47,9 @@ from softmj.errors import SolverError
 
 #: Below this h/tau, phi functions use their Taylor series (cancellation otherwise).
 SERIES_BELOW = 1e-4
+#: Largest k n (contact DOFs times body DOFs: 1 MB of rows) for which the contact correction
+#: combines cached response rows; above it a back-substitution reads less memory.
+ROWS_COMBINED_UP_TO = 2**17
 
 
 def phi1(x: np.ndarray) -> np.ndarray:
@@ -110,15 +113,32 @@ class _Factored:
         return self.responses.rows[self.response_slots(dofs, hth)].T
 
     def add_response(self, w: np.ndarray, dofs: np.ndarray, forces: np.ndarray, hth: float) -> None:
-        """w += the change of w [m/s] under `forces` [N] on these DOFs, in place."""
+        """w += the change of w [m/s] under `forces` [N] on these DOFs, in place.
+
+        From the cached rows while they are few (k n <= ROWS_COMBINED_UP_TO, in cache),
+        otherwise by one more back-substitution, which then reads less memory.
+        """
+        if dofs.size * w.size > ROWS_COMBINED_UP_TO:
+            rhs = np.zeros(w.size)
+            rhs[dofs] = hth * forces
+            if self.free.size:
+                w[self.free] += self.factor.solve(rhs[self.free])
+            return
         slots = self.response_slots(dofs, hth)  # first: it may grow the rows
         _add_rows(w, self.responses.rows, slots, forces)
 
     def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """The block of `response` on its own DOFs, shape (len(dofs), len(dofs))."""
+        """The block of `response` on its own DOFs, shape (len(dofs), len(dofs)), read-only:
+        kept for the next call, which a persistent contact set makes with the same DOFs."""
         dofs = np.asarray(dofs, np.int64)
+        cache = self.responses
+        if cache.block_dofs.size == dofs.size and (cache.block_dofs == dofs).all():
+            return cache.block
         slots = self.response_slots(dofs, hth)  # first: it may grow the rows
-        return _block(self.responses.rows, slots, dofs)
+        block = _block(cache.rows, slots, dofs)
+        block.setflags(write=False)
+        cache.block_dofs, cache.block = dofs.copy(), block
+        return block
 
 
 @numba.njit(cache=True)
@@ -145,11 +165,13 @@ def _block(rows: np.ndarray, slots: np.ndarray, dofs: np.ndarray) -> np.ndarray:
 @dataclass
 class _Responses:
     """Response rows of one factorization, stored one after the other, with a DOF -> row map
-    (-1 where not solved yet)."""
+    (-1 where not solved yet), and the last Delassus block with its DOFs."""
 
     rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     slot: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     used: int = 0
+    block_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    block: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def add(self, dofs: np.ndarray, rows: np.ndarray) -> None:
         used, count = self.used, len(dofs)
