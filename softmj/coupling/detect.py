@@ -30,6 +30,7 @@ primitives in shapes.py, delete the cached kernels of this module (its __pycache
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -128,7 +129,7 @@ _TABLES: dict[tuple[int, ...], GeomTable] = {}
 _TABLES_KEPT = 64
 
 
-def geom_table(geoms: list[GeomInfo] | tuple[GeomInfo, ...]) -> GeomTable:
+def geom_table(geoms: Sequence[GeomInfo]) -> GeomTable:
     """The `GeomTable` of these geoms, cached by the identity of the (frozen) GeomInfos."""
     key = tuple(map(id, geoms))
     table = _TABLES.get(key)

@@ -140,20 +140,24 @@ def body_step(
         nodes = contact_geoms = contact_bodies = _NO_IDS
         contact_points = contact_forces = _NO_VECTORS
         total = np.zeros(3)
-    grasp_nodes, grasp_forces, grasp_geoms, grasp_bodies = [], [], [], []
+    # per grasp: held nodes, multipliers (k, dim), pad geom and finger body ids
+    held_nodes: list[np.ndarray] = []
+    held_forces: list[np.ndarray] = []
+    held_geoms: list[np.ndarray] = []
+    held_bodies: list[np.ndarray] = []
     for grasp in soft.grasps.values():
-        multipliers = state.multipliers.get(grasp.name)
-        if multipliers is None:
+        values = state.multipliers.get(grasp.name)
+        if values is None:
             continue
-        grasp_nodes.append(grasp.nodes)
-        grasp_forces.append(multipliers.reshape(-1, dim))
-        grasp_geoms.append(np.full(grasp.nodes.size, grasp.geom))
-        grasp_bodies.append(np.full(grasp.nodes.size, grasp.body))
-    if grasp_nodes:
-        held = np.concatenate(grasp_nodes)
+        held_nodes.append(grasp.nodes)
+        held_forces.append(values.reshape(-1, dim))
+        held_geoms.append(np.full(grasp.nodes.size, grasp.geom))
+        held_bodies.append(np.full(grasp.nodes.size, grasp.body))
+    if held_nodes:
+        held = np.concatenate(held_nodes)
         grasp_points = placement.to_world(rest[held] + state.u.reshape(-1, dim)[held])
-        grasp_forces = placement.vectors_to_world(np.concatenate(grasp_forces))
-        grasp_geoms, grasp_bodies = np.concatenate(grasp_geoms), np.concatenate(grasp_bodies)
+        grasp_forces = placement.vectors_to_world(np.concatenate(held_forces))
+        grasp_geoms, grasp_bodies = np.concatenate(held_geoms), np.concatenate(held_bodies)
     else:
         grasp_points = grasp_forces = _NO_VECTORS
         grasp_geoms = grasp_bodies = _NO_IDS
