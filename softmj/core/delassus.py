@@ -153,16 +153,11 @@ def local_problem(
     frame), and the contacts not on held DOFs: those whose normal compliance exceeds
     HELD_COMPLIANCE times the largest (and 0)."""
     Wl = local_delassus(W, frames)
+    y0 = _in_frames(frames, relative)
     c, d = relative.shape
-    y0 = np.empty((c, d))
     largest = 0.0
     for i in range(c):
         largest = max(largest, Wl[i * d, i * d])
-        for a in range(d):
-            total = 0.0
-            for b in range(d):
-                total += frames[i, a, b] * relative[i, b]
-            y0[i, a] = total
     live = np.empty(c, np.int64)
     count = 0
     for i in range(c):
@@ -809,11 +804,7 @@ def solve_step(
         Wl, frames, y0 = kept, frames[live], y0[live]
         rate, mu, nodes, warm = rate[live], mu[live], nodes[live], warm[live]
     wnn, alpha, floor = _compliances(Wl, d)
-    start = np.zeros((live.size, d))
-    for q in range(live.size):  # the warm start in the contact frames
-        for a in range(d):
-            for b in range(d):
-                start[q, a] += frames[q, a, b] * warm[q, b]
+    start = _in_frames(frames, warm)
     p, sweeps, newton_steps, residual = _solve(
         Wl,
         y0,
@@ -829,10 +820,5 @@ def solve_step(
         newton_every,
         newton_first,
     )
-    for q in range(live.size):  # back to the body frame
-        for b in range(d):
-            total = 0.0
-            for a in range(d):
-                total += p[q, a] * frames[q, a, b]
-            forces[live[q], b] = total
+    forces[live] = _from_frames(frames, p)
     return forces, sweeps, newton_steps, residual
