@@ -203,7 +203,7 @@ class CoSimulation:
                 soft.sim.add_constraint(
                     grasp.name, grasp.constraint(soft.placement, rest, start=self.time)
                 )
-                soft.grasps[g] = grasp
+                soft.attach(grasp)
         return attached
 
     def _touching(self, soft: SoftBody, g: int) -> np.ndarray:
@@ -227,7 +227,7 @@ class CoSimulation:
         )
         near = found.nodes[found.gap <= self.grasp_margin]
         nodes = np.union1d(pushed, near)
-        taken = set(soft.held_nodes().tolist())
+        taken = set(soft.held.tolist())
         for constraint in soft.sim.problem.constraints.constraints.values():
             taken.update(constraint.nodes.tolist())
         return np.array([n for n in nodes.tolist() if n not in taken], dtype=np.int64)
@@ -239,7 +239,7 @@ class CoSimulation:
         for geom_name in geoms:
             g = self.mujoco.id("geom", geom_name)
             for soft in self._selected(bodies):
-                grasp = soft.grasps.pop(g, None)
+                grasp = soft.detach(g)
                 if grasp is not None:
                     soft.sim.release(grasp.name)
 
@@ -309,14 +309,12 @@ class CoSimulation:
     def _soft_step(self, soft: SoftBody, states: GeomStates, xipos: np.ndarray) -> BodyStep:
         dim, dt = soft.dim, self.dt
         tick = clock.perf_counter()
-        held = soft.held_nodes()
-        free = np.setdiff1d(soft.boundary, held) if held.size else soft.boundary
         velocities = soft.state.v.reshape(-1, dim)
         candidates = find_candidates(
             soft.placement,
             soft.positions(),
             velocities,
-            free,
+            soft.free_boundary,
             soft.geoms,
             states,
             soft.spec.margin,

@@ -4,8 +4,9 @@ Each contact force f_i on soft node i (at p_i after the step) and each grasp mul
 mapped to the world by the body's placement and attributed to the MuJoCo body of its geom;
 that body receives the exact opposite as a wrench about its centre of mass,
 [-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off. Taking the
-contacts to the world and summing the forces of each MuJoCo body are compiled passes (numba)
-over the forces in their order: as numpy calls, their per-call overhead was most of the cost.
+contacts and grasps to the world and summing the forces of each MuJoCo body are one compiled
+pass (numba) over the forces in their order: as numpy calls, their per-call overhead was most
+of the cost.
 """
 
 from __future__ import annotations
@@ -18,54 +19,78 @@ from softmj.coupling.detect import geom_table
 from softmj.coupling.record import BodyStep, Exchange
 from softmj.coupling.soft_body import SoftBody
 
-#: Shared read-only empties for steps without contacts or grasps.
+#: A shared read-only empty for steps without grasps.
 _NO_IDS = np.zeros(0, np.int64)
-_NO_VECTORS = np.zeros((0, 3))
 _NO_IDS.setflags(write=False)
-_NO_VECTORS.setflags(write=False)
 
 
 @numba.njit(cache=True)
-def _wrench_sums(
-    points: np.ndarray, forces: np.ndarray, owners: np.ndarray, centres: np.ndarray
+def _to_world(
+    nodes: np.ndarray,
+    forces: np.ndarray,
+    rest: np.ndarray,
+    u: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per body b of `centres` (nbody, 3): [sum f_i, sum (p_i - centres[b]) x f_i] over the
-    forces (m, 3) at points (m, 3) with owners[i] = b, shape (nbody, 6), and how many forces
-    each body has, shape (nbody,)."""
-    sums = np.zeros((centres.shape[0], 6))
-    counts = np.zeros(centres.shape[0], np.int64)
-    for i in range(forces.shape[0]):
+    """Positions (rest + u mapped as Placement.to_world: origin + frame x) of these nodes and
+    their forces (frame f), both (m, 3)."""
+    dim = frame.shape[1]
+    points, world = np.empty((nodes.size, 3)), np.empty((nodes.size, 3))
+    for q in range(nodes.size):
+        n = nodes[q]
+        for r in range(3):
+            p = 0.0
+            f = 0.0
+            for j in range(dim):
+                p += frame[r, j] * (rest[n, j] + u[n * dim + j])
+                f += frame[r, j] * forces[q, j]
+            points[q, r] = origin[r] + p
+            world[q, r] = f
+    return points, world
+
+
+@numba.njit(cache=True)
+def _add_wrenches(
+    wrenches: np.ndarray,
+    counts: np.ndarray,
+    forces: np.ndarray,
+    points: np.ndarray,
+    owners: np.ndarray,
+    centres: np.ndarray,
+) -> None:
+    """wrenches[b] += [f_i, (p_i - centres[b]) x f_i] and counts[b] += 1 for each force
+    f_i (m, 3) at p_i (m, 3) with owners[i] = b, in place."""
+    for i in range(owners.size):
         b = owners[i]
         fx, fy, fz = forces[i, 0], forces[i, 1], forces[i, 2]
         rx = points[i, 0] - centres[b, 0]
         ry = points[i, 1] - centres[b, 1]
         rz = points[i, 2] - centres[b, 2]
-        sums[b, 0] += fx
-        sums[b, 1] += fy
-        sums[b, 2] += fz
-        sums[b, 3] += ry * fz - rz * fy
-        sums[b, 4] += rz * fx - rx * fz
-        sums[b, 5] += rx * fy - ry * fx
+        wrenches[b, 0] += fx
+        wrenches[b, 1] += fy
+        wrenches[b, 2] += fz
+        wrenches[b, 3] += ry * fz - rz * fy
+        wrenches[b, 4] += rz * fx - rx * fz
+        wrenches[b, 5] += rx * fy - ry * fx
         counts[b] += 1
-    return sums, counts
 
 
 @numba.njit(cache=True)
-def _contacts_in_world(
-    forces: np.ndarray,
-    nodes: np.ndarray,
-    slots: np.ndarray,
-    ids: np.ndarray,
-    bodies: np.ndarray,
-    rest: np.ndarray,
-    u: np.ndarray,
-    frame: np.ndarray,
-    origin: np.ndarray,
-    nodal: np.ndarray,
-):
-    """The contacts that carry a force, in the world: their nodes, geom ids, body ids, points
-    (rest + u mapped as Placement.to_world: origin + frame x), forces (frame f), and the net
-    nodal contact force frame (sum_n nodal_n) (3,)."""
+def _exchange(contacts, grasps, body, nodal, centres):
+    """One step's exchange, in the world: the contacts that carry a force (nodes, geom ids,
+    body ids, points, forces), the grasp points and forces, the net nodal contact force
+    frame (sum_n nodal_n) (3,), and per MuJoCo body b of `centres` (nbody, 3) the wrench
+    [sum f_i, sum (p_i - centres[b]) x f_i] it gives the soft body (nbody, 6) and how many
+    forces it gives (nbody,).
+
+    contacts: (forces (c, dim), nodes (c,), geom slots (c,), slot geom ids, slot body ids);
+    grasps: (held nodes (h,), multipliers (h, dim), pad geoms (h,), finger bodies (h,));
+    body: (rest positions (n, dim), u (n dim,), placement frame (3, dim), origin (3,)).
+    """
+    forces, nodes, slots, ids, bodies = contacts
+    held, multipliers, _, held_bodies = grasps
+    rest, u, frame, origin = body
     c, dim = forces.shape
     keep = np.empty(c, np.int64)
     m = 0
@@ -75,20 +100,10 @@ def _contacts_in_world(
                 keep[m] = i
                 m += 1
                 break
-    out_nodes, geoms, owners = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
-    points, world = np.empty((m, 3)), np.empty((m, 3))
-    for q in range(m):
-        i = keep[q]
-        n = nodes[i]
-        out_nodes[q], geoms[q], owners[q] = n, ids[slots[i]], bodies[slots[i]]
-        for r in range(3):
-            p = 0.0
-            f = 0.0
-            for j in range(dim):
-                p += frame[r, j] * (rest[n, j] + u[n * dim + j])
-                f += frame[r, j] * forces[i, j]
-            points[q, r] = origin[r] + p
-            world[q, r] = f
+    keep = keep[:m]
+    out_nodes, geoms, owners = nodes[keep], ids[slots[keep]], bodies[slots[keep]]
+    points, world = _to_world(out_nodes, forces[keep], rest, u, frame, origin)
+    grasp_points, grasp_forces = _to_world(held, multipliers, rest, u, frame, origin)
     sums = np.zeros(dim)
     for k in range(nodal.size):
         sums[k % dim] += nodal[k]
@@ -96,7 +111,17 @@ def _contacts_in_world(
     for r in range(3):
         for j in range(dim):
             total[r] += frame[r, j] * sums[j]
-    return out_nodes, geoms, owners, points, world, total
+    wrenches = np.zeros((centres.shape[0], 6))
+    counts = np.zeros(centres.shape[0], np.int64)
+    _add_wrenches(wrenches, counts, world, points, owners, centres)
+    _add_wrenches(wrenches, counts, grasp_forces, grasp_points, held_bodies, centres)
+    return (
+        (out_nodes, geoms, owners, points, world),
+        (grasp_points, grasp_forces),
+        total,
+        wrenches,
+        counts,
+    )
 
 
 def body_step(
@@ -118,72 +143,28 @@ def body_step(
         xipos: MuJoCo bodies' centres of mass at the step start [m], shape (nbody, 3).
         record_state: keep a copy of the displacement u.
     """
-    placement, state, dim = soft.placement, soft.state, soft.dim
-    rest = soft.spec.body.mesh.points
-    if forces.size:
-        table = geom_table(soft.geoms)
-        nodes, contact_geoms, contact_bodies, contact_points, contact_forces, total = (
-            _contacts_in_world(
-                forces,
-                candidates.nodes,
-                candidates.obstacle,
-                table.ids,
-                table.bodies,
-                rest,
-                state.u,
-                placement.frame,
-                placement.position,
-                nodal,
-            )
-        )
-    else:
-        nodes = contact_geoms = contact_bodies = _NO_IDS
-        contact_points = contact_forces = _NO_VECTORS
-        total = np.zeros(3)
-    # per grasp: held nodes, multipliers (k, dim), pad geom and finger body ids
-    held_nodes: list[np.ndarray] = []
-    held_forces: list[np.ndarray] = []
-    held_geoms: list[np.ndarray] = []
-    held_bodies: list[np.ndarray] = []
-    for grasp in soft.grasps.values():
-        values = state.multipliers.get(grasp.name)
-        if values is None:
-            continue
-        held_nodes.append(grasp.nodes)
-        held_forces.append(values.reshape(-1, dim))
-        held_geoms.append(np.full(grasp.nodes.size, grasp.geom))
-        held_bodies.append(np.full(grasp.nodes.size, grasp.body))
-    if held_nodes:
-        held = np.concatenate(held_nodes)
-        grasp_points = placement.to_world(rest[held] + state.u.reshape(-1, dim)[held])
-        grasp_forces = placement.vectors_to_world(np.concatenate(held_forces))
-        grasp_geoms, grasp_bodies = np.concatenate(held_geoms), np.concatenate(held_bodies)
-    else:
-        grasp_points = grasp_forces = _NO_VECTORS
-        grasp_geoms = grasp_bodies = _NO_IDS
+    placement, state = soft.placement, soft.state
+    table = geom_table(soft.geoms)
+    contacts = (forces, candidates.nodes, candidates.obstacle, table.ids, table.bodies)
+    body = (soft.spec.body.mesh.points, state.u, placement.frame, placement.position)
+    grasps = _held(soft, state.multipliers)
+    (nodes, geoms, owners, points, on_soft), (grasp_points, grasp_forces), total, wrench, counts = (
+        _exchange(contacts, grasps, body, nodal, xipos)
+    )
     step = BodyStep(
-        contact_points=contact_points,
-        contact_forces=contact_forces,
-        contact_geoms=contact_geoms,
+        contact_points=points,
+        contact_forces=on_soft,
+        contact_geoms=geoms,
         contact_nodes=nodes,
-        contact_bodies=contact_bodies,
+        contact_bodies=owners,
         grasp_points=grasp_points,
         grasp_forces=grasp_forces,
-        grasp_geoms=grasp_geoms,
-        grasp_bodies=grasp_bodies,
+        grasp_geoms=grasps[2],
+        grasp_bodies=grasps[3],
         u=state.u.copy() if record_state else None,
         contact_total=total,
     )
-    if grasp_bodies.size:
-        owners = np.concatenate([contact_bodies, grasp_bodies])
-        points = np.concatenate([contact_points, grasp_points])
-        on_soft = np.concatenate([contact_forces, grasp_forces])
-    else:
-        owners, points, on_soft = contact_bodies, contact_points, contact_forces
-    if owners.size == 0:
-        return step
     # [force, torque about xipos] on the soft body from each MuJoCo body
-    wrench, counts = _wrench_sums(points, on_soft, owners, xipos)
     for b in np.flatnonzero(counts).tolist():
         received = wrench[b]
         step.exchanges.append(
@@ -195,3 +176,26 @@ def body_step(
             )
         )
     return step
+
+
+def _held(
+    soft: SoftBody, multipliers: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The held nodes, their multipliers (h, dim), pad geoms and finger bodies, of the grasps
+    whose constraint was active in the step (all of them but on the step of a grasp event)."""
+    dim = soft.dim
+    values = [multipliers.get(grasp.name) for grasp in soft.grasps.values()]
+    if all(v is not None for v in values):
+        held = (soft.held, soft.held_geoms, soft.held_bodies)
+        if not values:
+            return held[0], np.zeros((0, dim)), held[1], held[2]
+        return held[0], np.concatenate(values).reshape(-1, dim), held[1], held[2]
+    active = [(g, v) for g, v in zip(soft.grasps.values(), values, strict=True) if v is not None]
+    if not active:
+        return _NO_IDS, np.zeros((0, dim)), _NO_IDS, _NO_IDS
+    return (
+        np.concatenate([g.nodes for g, _ in active]),
+        np.concatenate([v for _, v in active]).reshape(-1, dim),
+        np.concatenate([np.full(g.nodes.size, g.geom) for g, _ in active]),
+        np.concatenate([np.full(g.nodes.size, g.body) for g, _ in active]),
+    )

@@ -110,7 +110,8 @@ class SoftBody:
         self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
         self.boundary = spec.body.mesh.boundary_nodes()
         self.solver = solver
-        self.grasps: dict[int, Grasp] = {}  # by pad geom id
+        self.grasps: dict[int, Grasp] = {}  # by pad geom id; change through attach / detach
+        self._holds()
         self.last_candidates = ContactSet.empty(spec.body.dim)
         self.last_forces = np.zeros((0, spec.body.dim))
 
@@ -142,10 +143,32 @@ class SoftBody:
         """Current node positions in the world [m], shape (n_nodes, 3)."""
         return self.placement.to_world(self.positions())
 
-    def held_nodes(self) -> np.ndarray:
-        if not self.grasps:
-            return np.zeros(0, np.int64)
-        return np.concatenate([g.nodes for g in self.grasps.values()])
+    def attach(self, grasp: Grasp) -> None:
+        """Hold `grasp`'s nodes (its constraint is added to the core by the caller)."""
+        self.grasps[grasp.geom] = grasp
+        self._holds()
+
+    def detach(self, geom: int) -> Grasp | None:
+        """Forget the grasp of pad geom `geom` (None if there is none)."""
+        grasp = self.grasps.pop(geom, None)
+        self._holds()
+        return grasp
+
+    def _holds(self) -> None:
+        """What the grasps fix until the next attach or detach, so steps do not rebuild it:
+        held nodes with their pad geoms and finger bodies, shape (h,) each, in grasp order,
+        and the boundary nodes left free to touch."""
+        grasps = list(self.grasps.values())
+        if not grasps:
+            self.held = self.held_geoms = self.held_bodies = np.zeros(0, np.int64)
+            self.free_boundary = self.boundary
+            return
+        self.held = np.concatenate([g.nodes for g in grasps])
+        self.held_geoms = np.concatenate([np.full(g.nodes.size, g.geom) for g in grasps])
+        self.held_bodies = np.concatenate([np.full(g.nodes.size, g.body) for g in grasps])
+        self.free_boundary = np.setdiff1d(self.boundary, self.held)
+        for array in (self.held, self.held_geoms, self.held_bodies, self.free_boundary):
+            array.setflags(write=False)
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
