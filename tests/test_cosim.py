@@ -229,9 +229,10 @@ def test_mocap_geom_carries_trajectory_velocity() -> None:
     np.testing.assert_allclose(cosim.mujoco.data.mocap_pos[0], [0.05, 0.0, 0.1], atol=1e-12)
 
 
-def test_geom_velocities_match_mj_object_velocity_per_geom() -> None:
+def test_geom_motion_matches_mujoco_per_geom() -> None:
     """The batched geom velocities (from cvel) equal MuJoCo's mj_objectVelocity, geom by geom,
-    on the gripper's moving joints and under a moving mocap body."""
+    on the gripper's moving joints and under a moving mocap body; the poses are geom_xpos and
+    geom_xmat."""
     xml = """
     <mujoco><worldbody>
       <body name="hand" mocap="true" pos="0 0 0.1">
@@ -256,7 +257,11 @@ def test_geom_velocities_match_mj_object_velocity_per_geom() -> None:
             )
         mujoco.mj_forward(m, d)
         ids = np.arange(m.ngeom)
-        angular, linear = side.geom_velocities(ids, m.geom_bodyid[ids].astype(np.int64))
+        position, rotation, angular, linear = side.geom_motion(
+            ids, m.geom_bodyid[ids].astype(np.int64)
+        )
+        np.testing.assert_array_equal(position, d.geom_xpos)
+        np.testing.assert_array_equal(rotation, d.geom_xmat.reshape(-1, 3, 3))
         for g in ids:
             w, v = side.geom_velocity(int(g))
             np.testing.assert_allclose(angular[g], w, rtol=0, atol=1e-13)

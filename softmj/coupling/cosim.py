@@ -262,10 +262,9 @@ class CoSimulation:
 
     def geom_states(self, geoms: Sequence[GeomInfo]) -> GeomStates:
         """Poses and velocities of these geoms now (world frame)."""
-        table, d = geom_table(geoms), self.mujoco.data
-        ids = table.ids
-        angular, linear = self.mujoco.geom_velocities(ids, table.bodies)
-        return GeomStates(d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3), linear, angular)
+        table = geom_table(geoms)
+        position, rotation, angular, linear = self.mujoco.geom_motion(table.ids, table.bodies)
+        return GeomStates(position, rotation, linear, angular)
 
     def step(self) -> StepRecord:
         """One coupling step (see the module docstring)."""

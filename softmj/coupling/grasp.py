@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from softmj.core.constraints import Constraint, FunctionPath
@@ -74,16 +75,46 @@ class Grasp:
 
     def constraint(self, placement: Placement, rest: np.ndarray, start: float) -> Constraint:
         """The core constraint pinning the nodes to the moving anchors, active from `start`."""
-        rest_nodes = rest[self.nodes]
+        rest_nodes = np.ascontiguousarray(rest[self.nodes], dtype=float)
+        anchors = np.ascontiguousarray(self.anchors, dtype=float)
 
         def displacement(t: float) -> np.ndarray:
             position, rotation = self.motion.pose(t)
-            world = position + self.anchors @ rotation.T
-            return placement.to_body(world) - rest_nodes
+            return _anchored(
+                position, rotation, anchors, placement.frame, placement.position, rest_nodes
+            )
 
         return Constraint(
             nodes=self.nodes, path=FunctionPath(displacement, time_scale=1.0), start=start
         )
+
+
+@numba.njit(cache=True)
+def _anchored(
+    position: np.ndarray,
+    rotation: np.ndarray,
+    anchors: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
+    rest: np.ndarray,
+) -> np.ndarray:
+    """Core displacements (k, dim) that put rest points `rest` (k, dim) at the finger-frame
+    anchors (k, 3) of a finger at this pose: to_core(position + rotation q) - rest, with
+    to_core(X) = (X - origin) @ frame (Placement.to_body)."""
+    k, dim = rest.shape
+    out = np.empty((k, dim))
+    world = np.empty(3)
+    for i in range(k):
+        for r in range(3):
+            world[r] = position[r] - origin[r]
+            for q in range(3):
+                world[r] += rotation[r, q] * anchors[i, q]
+        for j in range(dim):
+            x = 0.0
+            for r in range(3):
+                x += world[r] * frame[r, j]
+            out[i, j] = x - rest[i, j]
+    return out
 
 
 def anchor(placement: Placement, positions: np.ndarray, motion: FingerMotion) -> np.ndarray:

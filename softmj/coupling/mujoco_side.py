@@ -215,18 +215,23 @@ class MujocoSide:
         )
         return out[:3], out[3:]
 
-    def geom_velocities(self, ids: np.ndarray, bodies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Angular (g, 3) [rad/s] and linear (g, 3) [m/s] velocities of geoms `ids` (on bodies
-        `bodies`) at their origins, world axes: what `geom_velocity` gives, for many at once
-        (from cvel, the velocity about each tree's centre of mass, as mj_objectVelocity)."""
+    def geom_motion(
+        self, ids: np.ndarray, bodies: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Positions (g, 3) [m], axes as columns (g, 3, 3), angular (g, 3) [rad/s] and linear
+        (g, 3) [m/s] velocities at their origins of geoms `ids` (on bodies `bodies`), world:
+        the velocities are what `geom_velocity` gives, for many at once (from cvel, the
+        velocity about each tree's centre of mass, as mj_objectVelocity), in one compiled pass.
+        """
         d = self.data
-        angular, linear = _point_velocities(
-            d.cvel, d.subtree_com, self._roots, d.geom_xpos, ids, bodies
+        position, rotation, angular, linear = _geom_motion(
+            d.geom_xpos, d.geom_xmat, d.cvel, d.subtree_com, self._roots, ids, bodies
         )
-        for row, body in enumerate(bodies.tolist()):
-            if self._mocap_ancestors[body] >= 0:
-                angular[row], linear[row] = self.geom_velocity(int(ids[row]))
-        return angular, linear
+        if self.model.nmocap:
+            for row, body in enumerate(bodies.tolist()):
+                if self._mocap_ancestors[body] >= 0:
+                    angular[row], linear[row] = self.geom_velocity(int(ids[row]))
+        return position, rotation, angular, linear
 
     def body_velocity(self, b: int) -> tuple[np.ndarray, np.ndarray]:
         """Angular (3,) and linear (3,) velocity of body b's frame origin, world axes."""
@@ -391,26 +396,34 @@ class MujocoSide:
 
 
 @numba.njit(cache=True)
-def _point_velocities(
+def _geom_motion(
+    xpos: np.ndarray,
+    xmat: np.ndarray,
     cvel: np.ndarray,
     com: np.ndarray,
     roots: np.ndarray,
-    points: np.ndarray,
     ids: np.ndarray,
     bodies: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Angular and linear velocity at points[ids[i]] of bodies[i]: cvel[b] = [w, v] is the
-    velocity about com[roots[b]] (MuJoCo's cvel), so the point moves at v + w x (p - com)."""
-    angular, linear = np.empty((ids.size, 3)), np.empty((ids.size, 3))
-    for i in range(ids.size):
-        b, p, c = bodies[i], points[ids[i]], com[roots[bodies[i]]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Position, axes (3, 3), angular and linear velocity of geoms ids[i] on bodies[i]: cvel[b]
+    = [w, v] is the velocity about com[roots[b]] (MuJoCo's cvel), so the origin p moves at
+    v + w x (p - com)."""
+    g = ids.size
+    position, rotation = np.empty((g, 3)), np.empty((g, 3, 3))
+    angular, linear = np.empty((g, 3)), np.empty((g, 3))
+    for i in range(g):
+        b, p, c = bodies[i], xpos[ids[i]], com[roots[bodies[i]]]
+        for r in range(3):
+            position[i, r] = p[r]
+            for q in range(3):
+                rotation[i, r, q] = xmat[ids[i], 3 * r + q]
         wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
         rx, ry, rz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
         angular[i, 0], angular[i, 1], angular[i, 2] = wx, wy, wz
         linear[i, 0] = cvel[b, 3] + wy * rz - wz * ry
         linear[i, 1] = cvel[b, 4] + wz * rx - wx * rz
         linear[i, 2] = cvel[b, 5] + wx * ry - wy * rx
-    return angular, linear
+    return position, rotation, angular, linear
 
 
 def finite(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
