@@ -15,6 +15,7 @@ e = 0 at the start of a step pins the DOFs exactly on their path.
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -84,7 +85,8 @@ class FunctionPath:
 
     def position(self, t: float) -> np.ndarray:
         value = np.asarray(self.function(t), dtype=float)
-        if not np.all(np.isfinite(value)):
+        # the sum is finite when every entry is (the full check runs only when it is not)
+        if not math.isfinite(value.sum()) and not np.all(np.isfinite(value)):
             raise ConstraintError(f"path function returned a non-finite value at t={t}: {value}")
         return value
 
@@ -163,7 +165,11 @@ class Constraint:
         return (self.nodes[:, None] * dim + comps[None, :]).ravel()
 
     def _evaluate(self, values: np.ndarray, dim: int) -> np.ndarray:
-        shape = (len(self.nodes), len(self.component_list(dim)))
+        shape = (self.nodes.size, dim if self.components is None else len(self.components))
+        if values.shape == shape:  # as broadcast_to gives it: a read-only view
+            flat = values.ravel()
+            flat.setflags(write=False)
+            return flat
         try:
             return np.broadcast_to(values, shape).ravel()
         except ValueError:

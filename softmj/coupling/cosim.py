@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from softmj.core.contact import ContactSolver
+from softmj.core.contact import ContactResult, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.coupling.detect import GeomStates, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
@@ -268,8 +268,8 @@ class CoSimulation:
 
     def step(self) -> StepRecord:
         """One coupling step (see the module docstring)."""
-        side, dt = self.mujoco, self.dt
-        tick = clock.perf_counter()
+        side, dt, timings = self.mujoco, self.dt, self.timings
+        start = clock.perf_counter()
         side.begin_step(dt)
         states: dict[str, GeomStates] = {}
         for soft in self.bodies.values():
@@ -277,78 +277,75 @@ class CoSimulation:
             for grasp in soft.grasps.values():
                 grasp.motion.update(self._motion(grasp.body))
         xipos = side.data.xipos.copy()
-        nbody = side.model.nbody
-        wrenches = np.zeros((nbody, 6))
-        record = StepRecord(t=self.time, step=self.step_index)
-        self.timings.exchange += clock.perf_counter() - tick
+        wrenches = np.zeros((side.model.nbody, 6))
+        record = StepRecord(t=self.time, step=self.step_index, applied=wrenches, xipos=xipos)
+        timings.exchange += clock.perf_counter() - start
         for soft in self.bodies.values():
             body_step = self._soft_step(soft, states[soft.name], xipos)
-            tick = clock.perf_counter()
+            start = clock.perf_counter()
             for exchange in body_step.exchanges:
                 wrenches[exchange.body] += exchange.applied
             record.bodies[soft.name] = body_step
-            self.timings.exchange += clock.perf_counter() - tick
-        tick = clock.perf_counter()
+            timings.exchange += clock.perf_counter() - start
+        start = clock.perf_counter()
         side.write_wrenches(wrenches, self.step_index)
-        record.applied = wrenches
         record.xfrc = side.data.xfrc_applied.copy()
-        record.xipos = xipos
-        self.timings.exchange += clock.perf_counter() - tick
-        tick = clock.perf_counter()
+        middle = clock.perf_counter()
         side.step(self.substeps, self.step_index, h=dt / self.substeps)
-        self.timings.mujoco += clock.perf_counter() - tick
+        timings.exchange += middle - start
+        timings.mujoco += clock.perf_counter() - middle
         self.time += dt
         self.step_index += 1
-        self.timings.steps += 1
+        timings.steps += 1
         self._last = record
         if self.record:
             self.records.append(record)
         return record
 
     def _soft_step(self, soft: SoftBody, states: GeomStates, xipos: np.ndarray) -> BodyStep:
-        dim, dt = soft.dim, self.dt
-        tick = clock.perf_counter()
-        velocities = soft.state.v.reshape(-1, dim)
+        dim, timings = soft.dim, self.timings
+        start = clock.perf_counter()
+        state = soft.state
         candidates = find_candidates(
             soft.placement,
-            soft.positions(),
-            velocities,
+            state.positions(soft.spec.body),
+            state.v.reshape(-1, dim),
             soft.free_boundary,
             soft.geoms,
             states,
             soft.spec.margin,
-            dt,
+            self.dt,
             soft.spec.friction,
         )
-        self.timings.detect += clock.perf_counter() - tick
-        tick = clock.perf_counter()
-        solved: dict[str, np.ndarray] = {}
+        detected = clock.perf_counter()
+        solved: list[ContactResult] = []
 
         def contact(context: StepContext) -> np.ndarray:
             soft.check_free(context)
-            result = soft.solver.solve(context, candidates, dim)
-            solved["force"], solved["forces"] = result.force, result.forces
-            return result.force
+            solved.append(soft.solver.solve(context, candidates, dim))
+            return solved[0].force
 
-        sim = soft.sim
         if not candidates.size:
             soft.solver.reset()
         try:
-            new = sim.step(contact=contact if candidates.size else None)
+            new = soft.sim.step(contact=contact if candidates.size else None)
         except DivergenceError as error:
             raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
-        forces = solved.get("forces", np.zeros((0, dim)))
-        nodal = solved.get("force", np.zeros(soft.spec.body.n_dofs))
-        if not math.isfinite(float(forces.sum()) + float(nodal.sum())):
-            raise DivergenceError(
-                f"soft body {soft.name!r}: non-finite contact force at step {new.step} "
-                f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
-            )
-        self.timings.solve += clock.perf_counter() - tick
-        tick = clock.perf_counter()
+        if solved:
+            forces, nodal = solved[0].forces, solved[0].force
+            if not math.isfinite(forces.sum()):  # the nodal force sums these
+                raise DivergenceError(
+                    f"soft body {soft.name!r}: non-finite contact force at step {new.step} "
+                    f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
+                )
+        else:
+            forces, nodal = np.zeros((0, dim)), np.zeros(soft.spec.body.n_dofs)
+        solved_at = clock.perf_counter()
         soft.last_candidates, soft.last_forces = candidates, forces
         step = body_step(soft, candidates, forces, nodal, xipos, self.record_state)
-        self.timings.exchange += clock.perf_counter() - tick
+        timings.detect += detected - start
+        timings.solve += solved_at - detected
+        timings.exchange += clock.perf_counter() - solved_at
         return step
 
     def run(self, until: float, observe: Callable[[CoSimulation], None] | None = None) -> None:

@@ -320,16 +320,18 @@ class MujocoSide:
         Rows softmj wrote last step or writes now are cleared and rewritten (exactly the new
         value); rows of bodies softmj never touches keep whatever the user put there.
         """
-        wrenches = np.asarray(wrenches, float)
-        if not math.isfinite(float(wrenches.sum())):
+        wrenches = np.ascontiguousarray(wrenches, dtype=float)
+        if wrenches.shape != self._ours.shape:
+            raise CouplingError(
+                f"wrenches must have shape {self._ours.shape}, got {wrenches.shape}"
+            )
+        rows = np.empty(wrenches.shape[0], np.bool_)
+        if not _write_rows(self._xfrc, wrenches, self._ours_rows, rows):
             bad = np.flatnonzero(~np.isfinite(wrenches).all(axis=1)).tolist()
             raise DivergenceError(
                 f"non-finite wrench on MuJoCo bodies {bad} at coupling step {step}; nothing "
                 "was written to MuJoCo"
             )
-        rows = (wrenches != 0.0).any(axis=1)
-        write = rows | self._ours_rows
-        self._xfrc[write] = wrenches[write]
         self._ours, self._ours_rows = wrenches.copy(), rows
 
     @property
@@ -346,11 +348,12 @@ class MujocoSide:
         """Take `substeps` mj_step calls (moving mocap bodies with an explicit velocity by h [s]
         before each); DivergenceError naming the coupling step if MuJoCo diverges."""
         m, d = self.model, self.data
+        mocap = h is not None and m.nmocap > 0
         previous = mujoco.get_mju_user_warning()
         mujoco.set_mju_user_warning(self.warnings.append)
         try:
             for sub in range(substeps):
-                if h is not None:
+                if mocap:
                     self.advance_mocap(h)
                 t_before = d.time
                 mujoco.mj_step(m, d)
@@ -358,16 +361,17 @@ class MujocoSide:
             self.end_step()
         finally:
             mujoco.set_mju_user_warning(previous)
-            for message in self.warnings:
-                logger.warning("MuJoCo: %s", message)
-            self.warnings.clear()
+            if self.warnings:
+                for message in self.warnings:
+                    logger.warning("MuJoCo: %s", message)
+                self.warnings.clear()
 
     def _check(self, step: int, sub: int, t_before: float) -> None:
         d, m = self.data, self.model
         qpos, qvel = self._state
-        finite = math.isfinite(float(qpos.sum()) + float(qvel.sum()))
-        if finite and d.time >= t_before and not self._warning_counts[_DIVERGENCE_INDEX].any():
+        if _settled(qpos, qvel, self._warning_counts, _DIVERGENCE_INDEX) and d.time >= t_before:
             return
+        finite = bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
         problems = []
         for warning in _DIVERGENCE_WARNINGS:
             stat = d.warning[int(warning)]
@@ -393,6 +397,40 @@ class MujocoSide:
             return ""
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[dof]))
         return f" (joint {name!r})" if name else ""
+
+
+@numba.njit(cache=True)
+def _settled(qpos: np.ndarray, qvel: np.ndarray, counts: np.ndarray, watched: np.ndarray) -> bool:
+    """True if qpos and qvel are finite and none of the `watched` warnings was counted."""
+    for i in range(watched.size):
+        if counts[watched[i]] != 0:
+            return False
+    total = 0.0
+    for i in range(qpos.size):
+        total += qpos[i]
+    for i in range(qvel.size):
+        total += qvel[i]
+    return math.isfinite(total) or bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
+
+
+@numba.njit(cache=True)
+def _write_rows(
+    xfrc: np.ndarray, wrenches: np.ndarray, last_rows: np.ndarray, rows: np.ndarray
+) -> bool:
+    """xfrc[b] = wrenches[b] for the rows b that are nonzero now (rows[b], set here) or were
+    last time (last_rows[b]); False, writing nothing, if a wrench is not finite."""
+    for b in range(wrenches.shape[0]):
+        for j in range(6):
+            if not math.isfinite(wrenches[b, j]):
+                return False
+    for b in range(wrenches.shape[0]):
+        rows[b] = False
+        for j in range(6):
+            rows[b] = rows[b] or wrenches[b, j] != 0.0
+        if rows[b] or last_rows[b]:
+            for j in range(6):
+                xfrc[b, j] = wrenches[b, j]
+    return True
 
 
 @numba.njit(cache=True)
