@@ -30,11 +30,12 @@ Rigid obstacles for core-only simulations are in `softmj.core.obstacles`.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from softmj.core.delassus import solve_step
+from softmj.core.delassus import contact_dofs, solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
@@ -233,24 +234,26 @@ def solve_contacts(
     Contacts on held DOFs (zero normal compliance: fixed or prescribed nodes) get no force; the
     constraint reaction carries their load.
     """
-    n_dofs = context.w_free.size
     c = contacts.size
     if c and contacts.dim != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
-    dofs = (contacts.nodes[:, None] * dim + np.arange(dim)).ravel()
-    forces, sweeps, newton, residual = np.zeros((c, dim)), 0, 0, 0.0
     if c:
-        relative = context.w_free[dofs].reshape(c, dim) - contacts.obstacle_velocity
-        rate = contacts.gap / context.dt
-        if max_push_out_speed is not None:
-            cap = positive(max_push_out_speed, "max_push_out_speed", CouplingError)
-            rate = np.maximum(rate, -cap)
-        warm = forces if warm_start is None else np.asarray(warm_start, float)
-        forces, sweeps, newton, residual = solve_step(
+        cap = (
+            math.inf
+            if max_push_out_speed is None
+            else positive(max_push_out_speed, "max_push_out_speed", CouplingError)
+        )
+        dofs = contact_dofs(contacts.nodes, dim)
+        warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
+        forces, force, sweeps, newton, residual = solve_step(
             context.delassus(dofs),
             contacts.normal,
-            relative,
-            rate,
+            context.w_free,
+            dofs,
+            contacts.obstacle_velocity,
+            contacts.gap,
+            context.dt,
+            cap,
             contacts.friction,
             contacts.nodes,
             warm,
@@ -259,7 +262,9 @@ def solve_contacts(
             newton_every,
             warm_start is not None,
         )
-    force = np.bincount(dofs, forces.ravel(), minlength=n_dofs)
+    else:
+        forces, force = np.zeros((0, dim)), np.zeros(context.w_free.size)
+        sweeps, newton, residual = 0, 0, 0.0
     converged = residual <= rtol
     if not converged:
         logger.warning(

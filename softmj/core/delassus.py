@@ -763,11 +763,25 @@ def _has_repeats(values: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True)
+def contact_dofs(nodes: np.ndarray, d: int) -> np.ndarray:
+    """The DOFs of contacts on these nodes, node-major: [n0 d, n0 d + 1, ..., n1 d, ...]."""
+    dofs = np.empty(nodes.size * d, np.int64)
+    for i in range(nodes.size):
+        for a in range(d):
+            dofs[i * d + a] = nodes[i] * d + a
+    return dofs
+
+
+@numba.njit(cache=True)
 def solve_step(
     W: np.ndarray,
     normal: np.ndarray,
-    relative: np.ndarray,
-    rate: np.ndarray,
+    w_free: np.ndarray,
+    dofs: np.ndarray,
+    obstacle_velocity: np.ndarray,
+    gap: np.ndarray,
+    dt: float,
+    max_push_out: float,
     mu: np.ndarray,
     nodes: np.ndarray,
     warm: np.ndarray,
@@ -775,23 +789,32 @@ def solve_step(
     max_iterations: int,
     newton_every: int,
     newton_first: bool,
-) -> tuple[np.ndarray, int, int, float]:
+) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """One step's contacts from body-frame data, in one compiled call.
 
-    W (k, k) is the Delassus operator in the body frame, normal (c, d) the unit normals,
-    relative (c, d) the free relative velocities [m/s], rate (c,) the gap rates [m/s], mu (c,)
-    the friction, nodes (c,) the contacts' nodes (several contacts on a node make Wl singular)
-    and warm (c, d) the warm start (body frame, [N]). In the frames of the normals
-    (`contact_frames`), the contacts not on held DOFs (`local_problem`) are solved by `solve`;
-    returns the forces on the body (c, d) in the body frame (zero on held DOFs), the PGS
-    sweeps, the Newton steps and the relative residual.
+    W (k, k) is the Delassus operator in the body frame on `dofs` (k,) (`contact_dofs`),
+    normal (c, d) the unit normals, w_free (n,) the step's free mean velocity, obstacle_velocity
+    (c, d) the obstacles' surface velocities [m/s], gap (c,) the gaps [m] (removed within dt
+    [s], at most at max_push_out [m/s]), mu (c,) the friction, nodes (c,) the contacts' nodes
+    (several contacts on a node make Wl singular) and warm (c, d) the warm start (body frame,
+    [N]). In the frames of the normals (`contact_frames`), the contacts not on held DOFs
+    (`local_problem`) are solved by `solve`; returns the forces on the body (c, d) in the body
+    frame (zero on held DOFs), the nodal force (n,), the PGS sweeps, the Newton steps and the
+    relative residual.
     """
-    c, d = relative.shape
+    c, d = normal.shape
+    relative = np.empty((c, d))
+    rate = np.empty(c)
+    for i in range(c):
+        for a in range(d):
+            relative[i, a] = w_free[dofs[i * d + a]] - obstacle_velocity[i, a]
+        rate[i] = max(gap[i] / dt, -max_push_out)
     frames = contact_frames(normal)
     Wl, y0, live = local_problem(W, frames, relative)
     forces = np.zeros((c, d))
+    force = np.zeros(w_free.size)
     if live.size == 0:
-        return forces, 0, 0, 0.0
+        return forces, force, 0, 0, 0.0
     if live.size < c:
         rows = np.empty(live.size * d, np.int64)
         for q in range(live.size):
@@ -821,4 +844,7 @@ def solve_step(
         newton_first,
     )
     forces[live] = _from_frames(frames, p)
-    return forces, sweeps, newton_steps, residual
+    for i in range(c):
+        for a in range(d):
+            force[dofs[i * d + a]] += forces[i, a]
+    return forces, force, sweeps, newton_steps, residual

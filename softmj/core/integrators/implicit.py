@@ -112,20 +112,27 @@ class _Factored:
         """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
         return self.responses.rows[self.response_slots(dofs, hth)].T
 
-    def add_response(self, w: np.ndarray, dofs: np.ndarray, forces: np.ndarray, hth: float) -> None:
-        """w += the change of w [m/s] under `forces` [N] on these DOFs, in place.
+    def add_response(self, w: np.ndarray, force: np.ndarray, hth: float) -> None:
+        """w += the change of w [m/s] under the nodal force `force` (n_dofs,) [N], in place.
 
-        From the cached rows while they are few (k n <= ROWS_COMBINED_UP_TO, in cache),
-        otherwise by one more back-substitution, which then reads less memory.
+        From the cached rows while they are few (k n <= ROWS_COMBINED_UP_TO for the k DOFs
+        that carry a force, in cache) and all there (a contact solve asked for them), in one
+        compiled pass over `force`; otherwise by one more back-substitution, which then reads
+        less memory, or from rows solved now.
         """
+        cache = self.responses
+        if cache.slot.size and _add_cached_rows(
+            w, cache.rows, cache.slot, force, ROWS_COMBINED_UP_TO
+        ):
+            return
+        dofs = np.flatnonzero(force)
         if dofs.size * w.size > ROWS_COMBINED_UP_TO:
-            rhs = np.zeros(w.size)
-            rhs[dofs] = hth * forces
+            rhs = hth * force
             if self.free.size:
                 w[self.free] += self.factor.solve(rhs[self.free])
             return
         slots = self.response_slots(dofs, hth)  # first: it may grow the rows
-        _add_rows(w, self.responses.rows, slots, forces)
+        _add_rows(w, cache.rows, slots, force[dofs])
 
     def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """The block of `response` on its own DOFs, shape (len(dofs), len(dofs)), read-only:
@@ -148,6 +155,30 @@ def _add_rows(w: np.ndarray, rows: np.ndarray, slots: np.ndarray, forces: np.nda
         f, row = forces[j], rows[slots[j]]
         for i in range(w.size):
             w[i] += f * row[i]
+
+
+@numba.njit(cache=True)
+def _add_cached_rows(
+    w: np.ndarray, rows: np.ndarray, slot: np.ndarray, force: np.ndarray, limit: int
+) -> bool:
+    """w += sum_d force[d] rows[slot[d]] over the DOFs d with a force, in place, if each has
+    a row (slot[d] >= 0) and their count times w.size is at most `limit`; else False,
+    leaving w as it was."""
+    count = 0
+    for d in range(force.size):
+        if force[d] != 0.0:
+            if slot[d] < 0:
+                return False
+            count += 1
+    if count * w.size > limit:
+        return False
+    for d in range(force.size):
+        f = force[d]
+        if f != 0.0:
+            row = rows[slot[d]]
+            for i in range(w.size):
+                w[i] += f * row[i]
+    return True
 
 
 @numba.njit(cache=True)
@@ -339,10 +370,13 @@ class Implicit:
                 lambda dofs: fac.response(dofs, hth),
                 lambda dofs: fac.delassus(dofs, hth),
             )
-            contact_force = contact(context)
-            touched = np.flatnonzero(contact_force)
-            if touched.size:
-                fac.add_response(w, touched, contact_force[touched], hth)
+            contact_force = np.ascontiguousarray(contact(context), dtype=float)
+            if contact_force.shape != (body.n_dofs,):
+                raise SolverError(
+                    f"the contact callback returned forces of shape {contact_force.shape}, "
+                    f"body {body.name!r} needs ({body.n_dofs},)"
+                )
+            fac.add_response(w, contact_force, hth)
         if fac.fixed.size:
             reactions = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
             if contact_force is not None:
