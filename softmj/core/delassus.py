@@ -8,9 +8,10 @@ y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
 
 * `newton`: active-set (semismooth) Newton steps on the Alart-Curnier equations. The forces
   and velocities give each contact a status (separated, sticking, or sliding along a
-  direction), each status makes its equations linear, and one dense LU solve on the contacts
-  not separated gives the next forces; from a warm start with the right statuses one step
-  is exact (in 2D, or when nothing slides in 3D).
+  direction), each status makes its equations linear, and one dense solve on the contacts
+  not separated gives the next forces (Cholesky when none slides: the matrix is then a
+  principal block of the symmetric positive definite Wl; LU otherwise); from a warm start
+  with the right statuses one step is exact (in 2D, or when nothing slides in 3D).
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -46,7 +47,9 @@ HELD_COMPLIANCE = 1e-12
 # info = dgelsd(kind, m, n, nrhs, a, lda, b, ldb, s, rcond, rank), b overwritten by the solution.
 _dgesv = _LAPACK().numba_xgesv(numba.types.float64)
 _dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
-_DOUBLE = ord("d")
+# info = dpotrf(kind, uplo, n, a, lda): the Cholesky factor in a's lower triangle.
+_dpotrf = _LAPACK().numba_xxpotrf(numba.types.float64)
+_DOUBLE, _LOWER = ord("d"), ord("L")
 #: Columns of the per-contact PGS constants (`_sweep_constants`).
 _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
 
@@ -431,6 +434,30 @@ def _jacobian_row(
 
 
 @numba.njit(cache=True)
+def _cholesky_solve(A: np.ndarray, rhs: np.ndarray) -> int:
+    """rhs = A^{-1} rhs in place for a symmetric positive definite A (m, m) in Fortran order,
+    by LAPACK's Cholesky of its lower triangle on a copy (A is left as it is); returns
+    dpotrf's info: 0, or > 0 (rhs untouched) if A is not positive definite."""
+    m = rhs.size
+    factor = np.empty((m, m)).T  # Fortran order, for LAPACK
+    factor[:, :] = A
+    info = _dpotrf(_DOUBLE, _LOWER, m, factor.ctypes, m)
+    if info != 0:
+        return info
+    for i in range(m):  # L y = rhs
+        total = rhs[i]
+        for j in range(i):
+            total -= factor[i, j] * rhs[j]
+        rhs[i] = total / factor[i, i]
+    for i in range(m - 1, -1, -1):  # L^T x = y
+        total = rhs[i]
+        for j in range(i + 1, m):
+            total -= factor[j, i] * rhs[j]
+        rhs[i] = total / factor[i, i]
+    return 0
+
+
+@numba.njit(cache=True)
 def _newton_step(
     Wl: np.ndarray,
     rate: np.ndarray,
@@ -458,6 +485,7 @@ def _newton_step(
     radius = np.empty(c)
     n_on = 0
     off_forces = False  # a separated contact with a nonzero force
+    sliding = False  # a contact not separated slides
     for i in range(c):
         zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
         if not zn > 0.0:
@@ -471,6 +499,7 @@ def _newton_step(
             zt[i, a] = p[i, a + 1] - y[i, a + 1] / alpha[i]
         norm = abs(zt[i, 0]) if d == 2 else math.hypot(zt[i, 0], zt[i, 1])
         slide[i] = radius[i] <= 0.0 or norm > radius[i]
+        sliding = sliding or slide[i]
     if n_on == 0:
         return new, True
     m = n_on * d
@@ -512,8 +541,12 @@ def _newton_step(
             _DOUBLE, m, m, 1, A.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
         )
     else:
-        pivots = np.empty(m, F_INT_nptype)
-        info = _dgesv(_DOUBLE, m, 1, A.ctypes, m, pivots.ctypes, rhs.ctypes, m)
+        info = 1
+        if not sliding:  # A = Wl on the contacts kept: a principal block of the SPD Wl
+            info = _cholesky_solve(A, rhs)
+        if info != 0:  # sliding rows, or Wl not positive definite to round-off
+            pivots = np.empty(m, F_INT_nptype)
+            info = _dgesv(_DOUBLE, m, 1, A.ctypes, m, pivots.ctypes, rhs.ctypes, m)
     if info != 0:  # a singular matrix (dgesv) or an SVD that did not converge (dgelsd)
         return new, False
     for q in range(n_on):  # rhs is now the step
