@@ -232,7 +232,7 @@ def test_mocap_geom_carries_trajectory_velocity() -> None:
 def test_geom_motion_matches_mujoco_per_geom() -> None:
     """The batched geom velocities (from cvel) equal MuJoCo's mj_objectVelocity, geom by geom,
     on the gripper's moving joints and under a moving mocap body; the poses are geom_xpos and
-    geom_xmat."""
+    geom_xmat. The same for body frames against mj_objectVelocity and xpos, xmat."""
     xml = """
     <mujoco><worldbody>
       <body name="hand" mocap="true" pos="0 0 0.1">
@@ -267,6 +267,15 @@ def test_geom_motion_matches_mujoco_per_geom() -> None:
             np.testing.assert_allclose(angular[g], w, rtol=0, atol=1e-13)
             np.testing.assert_allclose(linear[g], v, rtol=0, atol=1e-13)
         assert np.abs(linear).max() > 0.1
+        bodies = np.arange(m.nbody)
+        position, rotation, angular, linear = side.body_motion(bodies)
+        for b in bodies:
+            x, R = side.body_pose(int(b))
+            w, v = side.body_velocity(int(b))
+            np.testing.assert_array_equal(position[b], x)
+            np.testing.assert_array_equal(rotation[b], R)
+            np.testing.assert_allclose(angular[b], w, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(linear[b], v, rtol=0, atol=1e-13)
 
 
 # Names, divergence, NaN guards ----------------------------------------------------------------

@@ -175,6 +175,16 @@ class CoSimulation:
 
     # Grasps ----------------------------------------------------------------------------------
 
+    def _move_fingers(self, soft: SoftBody) -> None:
+        """Give each grasp of `soft` its finger's pose and velocity now."""
+        grasps = soft.grasps.values()
+        fingers = np.array([grasp.body for grasp in grasps], dtype=np.int64)
+        position, rotation, angular, linear = self.mujoco.body_motion(fingers)
+        for i, grasp in enumerate(grasps):
+            grasp.motion.update(
+                FingerMotion(self.time, position[i], rotation[i], linear[i], angular[i])
+            )
+
     def _motion(self, body: int) -> FingerMotion:
         position, rotation = self.mujoco.body_pose(body)
         angular, linear = self.mujoco.body_velocity(body)
@@ -274,8 +284,8 @@ class CoSimulation:
         states: dict[str, GeomStates] = {}
         for soft in self.bodies.values():
             states[soft.name] = self.geom_states(soft.geoms)
-            for grasp in soft.grasps.values():
-                grasp.motion.update(self._motion(grasp.body))
+            if soft.grasps:
+                self._move_fingers(soft)
         xipos = side.data.xipos.copy()
         wrenches = np.zeros((side.model.nbody, 6))
         record = StepRecord(t=self.time, step=self.step_index, applied=wrenches, xipos=xipos)

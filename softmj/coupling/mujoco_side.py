@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -220,17 +220,37 @@ class MujocoSide:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Positions (g, 3) [m], axes as columns (g, 3, 3), angular (g, 3) [rad/s] and linear
         (g, 3) [m/s] velocities at their origins of geoms `ids` (on bodies `bodies`), world:
-        the velocities are what `geom_velocity` gives, for many at once (from cvel, the
-        velocity about each tree's centre of mass, as mj_objectVelocity), in one compiled pass.
-        """
+        the velocities are what `geom_velocity` gives, for many at once."""
         d = self.data
-        position, rotation, angular, linear = _geom_motion(
-            d.geom_xpos, d.geom_xmat, d.cvel, d.subtree_com, self._roots, ids, bodies
+        return self._frames(d.geom_xpos, d.geom_xmat, ids, bodies, self.geom_velocity)
+
+    def body_motion(
+        self, bodies: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The same as `geom_motion` for the frames of these bodies (`body_pose` and
+        `body_velocity` for many at once)."""
+        d = self.data
+        return self._frames(d.xpos, d.xmat, bodies, bodies, self.body_velocity)
+
+    def _frames(
+        self,
+        positions: np.ndarray,
+        axes: np.ndarray,
+        ids: np.ndarray,
+        bodies: np.ndarray,
+        velocity: Callable[[int], tuple[np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Frames ids of `positions` (.., 3) and `axes` (.., 9) on `bodies`, moving with them:
+        velocities from cvel (the velocity about each tree's centre of mass, as
+        mj_objectVelocity) in one compiled pass; under a mocap body from `velocity(id)`."""
+        d = self.data
+        position, rotation, angular, linear = _frame_motion(
+            positions, axes, d.cvel, d.subtree_com, self._roots, ids, bodies
         )
         if self.model.nmocap:
             for row, body in enumerate(bodies.tolist()):
                 if self._mocap_ancestors[body] >= 0:
-                    angular[row], linear[row] = self.geom_velocity(int(ids[row]))
+                    angular[row], linear[row] = velocity(int(ids[row]))
         return position, rotation, angular, linear
 
     def body_velocity(self, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -434,7 +454,7 @@ def _write_rows(
 
 
 @numba.njit(cache=True)
-def _geom_motion(
+def _frame_motion(
     xpos: np.ndarray,
     xmat: np.ndarray,
     cvel: np.ndarray,
@@ -443,9 +463,9 @@ def _geom_motion(
     ids: np.ndarray,
     bodies: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Position, axes (3, 3), angular and linear velocity of geoms ids[i] on bodies[i]: cvel[b]
-    = [w, v] is the velocity about com[roots[b]] (MuJoCo's cvel), so the origin p moves at
-    v + w x (p - com)."""
+    """Position, axes (3, 3), angular and linear velocity of frames ids[i] (of xpos, xmat: geoms'
+    or bodies') on bodies[i]: cvel[b] = [w, v] is the velocity about com[roots[b]] (MuJoCo's
+    cvel), so the origin p moves at v + w x (p - com)."""
     g = ids.size
     position, rotation = np.empty((g, 3)), np.empty((g, 3, 3))
     angular, linear = np.empty((g, 3)), np.empty((g, 3))
