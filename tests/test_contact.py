@@ -500,6 +500,38 @@ def test_contact_correction_by_rows_or_by_a_solve_agree(monkeypatch) -> None:
     np.testing.assert_allclose(runs[1].w, runs[0].w, rtol=0, atol=1e-10 * np.abs(runs[0].w).max())
 
 
+def test_a_force_on_rows_not_solved_yet_is_applied_exactly() -> None:
+    """A contact callback may push DOFs whose response rows no solve asked for: the step
+    solves them then, and its w equals the free w plus h theta S^-1 f (a direct sparse solve
+    of the step matrix, independent of the cached rows); a force of the wrong shape is a
+    SolverError naming the body."""
+    import scipy.sparse.linalg as spla
+
+    from softmj.errors import SolverError
+
+    body = block_2d()
+    sim = Simulation(body, dt=2e-3, gravity=(0.0, -G))
+    sim.fix("base", body.mesh.nodes_where(lambda p: p[:, 1] <= 1e-12))
+    sim.step()  # factorize
+    push = np.zeros(body.n_dofs)
+    push[[7, 8, 30]] = [0.3, -0.2, 0.1]
+    seen: list[StepContext] = []
+
+    def contact(context: StepContext) -> np.ndarray:
+        seen.append(context)
+        return push
+
+    new, _ = sim.integrator.step(sim.problem, sim.state, sim.dt, contact=contact)
+    fac, hth = sim.integrator._factored, sim.dt * sim.integrator.theta
+    free = fac.free
+    expected = seen[0].w_free.copy()
+    expected[free] += spla.spsolve(fac.S[free][:, free].tocsc(), hth * push[free])
+    np.testing.assert_allclose(new.w, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+
+    with pytest.raises(SolverError, match=rf"shape \(3,\), body {body.name!r}"):
+        sim.integrator.step(sim.problem, sim.state, sim.dt, contact=lambda _: np.zeros(3))
+
+
 def test_warm_start_and_contacts_that_leave(settled_block) -> None:
     """Warm-started from the last step, a settled block needs almost no sweep; solved cold,
     the same step needs many, for the same forces."""

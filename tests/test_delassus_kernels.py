@@ -200,3 +200,24 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
             t1 = np.cross(normal, axis)
             t1 /= np.linalg.norm(t1, axis=1)[:, None]
             np.testing.assert_allclose(frames[:, 1], t1, atol=1e-15)
+
+
+def test_cholesky_solve_matches_lapack_lu_and_rejects_indefinite_matrices() -> None:
+    """The Newton steps' Cholesky path: on a symmetric positive definite matrix (Fortran
+    order, as the step builds it) it gives np.linalg.solve's answer and leaves the matrix as
+    it was; on an indefinite one it reports dpotrf's info > 0 and leaves the right-hand side
+    alone, so the step can fall back to LU."""
+    rng = np.random.default_rng(31)
+    for m in (1, 7, 56):
+        B = rng.standard_normal((m, m))
+        spd = np.asfortranarray(B @ B.T + m * np.eye(m))
+        kept = spd.copy()
+        rhs = rng.standard_normal(m)
+        x = rhs.copy()
+        assert delassus._cholesky_solve(spd, x) == 0
+        np.testing.assert_allclose(x, np.linalg.solve(kept, rhs), rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(spd, kept)
+        indefinite = np.asfortranarray(spd - 2.0 * np.linalg.eigvalsh(spd).max() * np.eye(m))
+        y = rhs.copy()
+        assert delassus._cholesky_solve(indefinite, y) > 0
+        np.testing.assert_array_equal(y, rhs)
