@@ -182,20 +182,17 @@ def _held(
     soft: SoftBody, multipliers: dict[str, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The held nodes, their multipliers (h, dim), pad geoms and finger bodies, of the grasps
-    whose constraint was active in the step (all of them but on the step of a grasp event)."""
+    whose constraint was active in the step (the arrays SoftBody keeps when all were)."""
     dim = soft.dim
-    values = [multipliers.get(grasp.name) for grasp in soft.grasps.values()]
-    if all(v is not None for v in values):
-        held = (soft.held, soft.held_geoms, soft.held_bodies)
-        if not values:
-            return held[0], np.zeros((0, dim)), held[1], held[2]
-        return held[0], np.concatenate(values).reshape(-1, dim), held[1], held[2]
-    active = [(g, v) for g, v in zip(soft.grasps.values(), values, strict=True) if v is not None]
+    active = [grasp for grasp in soft.grasps.values() if grasp.name in multipliers]
     if not active:
         return _NO_IDS, np.zeros((0, dim)), _NO_IDS, _NO_IDS
+    values = np.concatenate([multipliers[grasp.name] for grasp in active]).reshape(-1, dim)
+    if len(active) == len(soft.grasps):
+        return soft.held, values, soft.held_geoms, soft.held_bodies
     return (
-        np.concatenate([g.nodes for g, _ in active]),
-        np.concatenate([v for _, v in active]).reshape(-1, dim),
-        np.concatenate([np.full(g.nodes.size, g.geom) for g, _ in active]),
-        np.concatenate([np.full(g.nodes.size, g.body) for g, _ in active]),
+        np.concatenate([grasp.nodes for grasp in active]),
+        values,
+        np.concatenate([np.full(grasp.nodes.size, grasp.geom) for grasp in active]),
+        np.concatenate([np.full(grasp.nodes.size, grasp.body) for grasp in active]),
     )

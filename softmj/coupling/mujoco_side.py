@@ -368,13 +368,13 @@ class MujocoSide:
         """Take `substeps` mj_step calls (moving mocap bodies with an explicit velocity by h [s]
         before each); DivergenceError naming the coupling step if MuJoCo diverges."""
         m, d = self.model, self.data
-        mocap = h is not None and m.nmocap > 0
+        mocap_h = h if m.nmocap else None  # no mocap work for models without mocap bodies
         previous = mujoco.get_mju_user_warning()
         mujoco.set_mju_user_warning(self.warnings.append)
         try:
             for sub in range(substeps):
-                if mocap:
-                    self.advance_mocap(h)
+                if mocap_h is not None:
+                    self.advance_mocap(mocap_h)
                 t_before = d.time
                 mujoco.mj_step(m, d)
                 self._check(step, sub, t_before)

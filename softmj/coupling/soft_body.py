@@ -162,11 +162,11 @@ class SoftBody:
         if not grasps:
             self.held = self.held_geoms = self.held_bodies = np.zeros(0, np.int64)
             self.free_boundary = self.boundary
-            return
-        self.held = np.concatenate([g.nodes for g in grasps])
-        self.held_geoms = np.concatenate([np.full(g.nodes.size, g.geom) for g in grasps])
-        self.held_bodies = np.concatenate([np.full(g.nodes.size, g.body) for g in grasps])
-        self.free_boundary = np.setdiff1d(self.boundary, self.held)
+        else:
+            self.held = np.concatenate([g.nodes for g in grasps])
+            self.held_geoms = np.concatenate([np.full(g.nodes.size, g.geom) for g in grasps])
+            self.held_bodies = np.concatenate([np.full(g.nodes.size, g.body) for g in grasps])
+            self.free_boundary = np.setdiff1d(self.boundary, self.held)
         for array in (self.held, self.held_geoms, self.held_bodies, self.free_boundary):
             array.setflags(write=False)
 
