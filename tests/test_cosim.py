@@ -350,6 +350,21 @@ def test_mujoco_divergence_names_the_step() -> None:
         cosim.step()
 
 
+def test_mujoco_state_check_flags_non_finite_states_and_divergence_warnings() -> None:
+    """The compiled check after each mj_step: finite states pass even when their sum
+    overflows, a NaN or inf in qpos or qvel fails, and so does a counted divergence warning."""
+    from softmj.coupling.mujoco_side import _DIVERGENCE_INDEX, _settled
+
+    counts = np.zeros(int(_DIVERGENCE_INDEX.max()) + 1, np.int32)  # as MjData.warning.number
+    qpos, qvel = np.array([1.0, -2.0]), np.array([0.5])
+    assert _settled(qpos, qvel, counts, _DIVERGENCE_INDEX)
+    assert _settled(np.array([1e308, 1e308]), qvel, counts, _DIVERGENCE_INDEX)
+    assert not _settled(np.array([1.0, np.nan]), qvel, counts, _DIVERGENCE_INDEX)
+    assert not _settled(qpos, np.array([np.inf]), counts, _DIVERGENCE_INDEX)
+    counts[_DIVERGENCE_INDEX[-1]] = 1
+    assert not _settled(qpos, qvel, counts, _DIVERGENCE_INDEX)
+
+
 def test_nan_never_written_to_mujoco() -> None:
     body = Body(mesh=box((0.01,) * 3, (2,) * 3), material=Elastic(1e4, 0.3), density=1e3)
     xml = """
