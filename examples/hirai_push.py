@@ -82,8 +82,9 @@ def save_snapshots(body, snapshots: dict[float, np.ndarray], path: Path) -> None
     fig, axes = plt.subplots(1, len(times), figsize=(3.2 * len(times), 3.4))
     for ax, t in zip(np.atleast_1d(axes), times, strict=True):
         xy = snapshots[t]
-        ax.triplot(body.mesh.points[:, 0], body.mesh.points[:, 1], body.mesh.cells,
-                   color="0.85", lw=0.6)
+        ax.triplot(
+            body.mesh.points[:, 0], body.mesh.points[:, 1], body.mesh.cells, color="0.85", lw=0.6
+        )
         ax.triplot(xy[:, 0], xy[:, 1], body.mesh.cells, color="tab:brown", lw=0.9)
         ax.set_title(f"t = {t:g} s")
         ax.set_aspect("equal")
