@@ -33,6 +33,7 @@ import logging
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from softmj.core.delassus import contact_dofs, solve_step
@@ -295,11 +296,6 @@ class ContactSolver:
         self.max_push_out_speed = max_push_out_speed
         self.reset()
 
-    @staticmethod
-    def _keys(contacts: ContactSet) -> np.ndarray:
-        """One int64 per (node, obstacle) pair (obstacle ids taken modulo 2**32)."""
-        return (contacts.nodes << 32) | (contacts.obstacle & 0xFFFFFFFF)
-
     @property
     def cache(self) -> dict[tuple[int, int], np.ndarray]:
         """The warm start: force on the body [N] by (node, obstacle) of the last contacts that
@@ -309,17 +305,9 @@ class ContactSolver:
         return dict(zip(pairs, self._forces[on], strict=True))
 
     def solve(self, context: StepContext, contacts: ContactSet, dim: int) -> ContactResult:
-        keys = self._keys(contacts)
-        last = self._keys_last
-        if keys.size == last.size and self._forces.shape[1:] == (dim,) and (keys == last).all():
-            warm = self._forces  # the same contacts as last step, in the same order
-        else:
-            warm = np.zeros((keys.size, dim))
-            if last.size and keys.size and self._forces.shape[1:] == (dim,):
-                order = np.argsort(last)
-                at = np.minimum(np.searchsorted(last[order], keys), last.size - 1)
-                hit = last[order[at]] == keys
-                warm[hit] = self._forces[order[at[hit]]]
+        keys, warm = _warm_start(
+            contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
+        )
         result = solve_contacts(
             context,
             contacts,
@@ -338,3 +326,28 @@ class ContactSolver:
         """Forget the warm start."""
         self._keys_last = self._nodes = self._obstacles = np.zeros(0, np.int64)
         self._forces = np.zeros((0, 0))
+
+
+@numba.njit(cache=True)
+def _warm_start(
+    nodes: np.ndarray, obstacles: np.ndarray, last_keys: np.ndarray, last_forces: np.ndarray, d: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """One int64 key per (node, obstacle) contact (obstacle ids taken modulo 2**32), and each
+    contact's last force (c, d) by key: `last_forces` itself when the contacts are the last
+    ones in the same order, zero for a contact not among them."""
+    c = nodes.size
+    keys = np.empty(c, np.int64)
+    for i in range(c):
+        keys[i] = (nodes[i] << 32) | (obstacles[i] & 0xFFFFFFFF)
+    known = last_forces.shape[1] == d and last_keys.size > 0
+    if known and c == last_keys.size and (keys == last_keys).all():
+        return keys, last_forces
+    warm = np.zeros((c, d))
+    if known and c:
+        order = np.argsort(last_keys)
+        ordered = last_keys[order]
+        at = np.minimum(np.searchsorted(ordered, keys), ordered.size - 1)
+        for i in range(c):
+            if ordered[at[i]] == keys[i]:
+                warm[i] = last_forces[order[at[i]]]
+    return keys, warm

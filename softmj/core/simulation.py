@@ -29,7 +29,7 @@ from softmj.core.integrators import (
 )
 from softmj.core.integrators.implicit import ContactCallback
 from softmj.core.problem import DEFAULT_ALPHA, Problem, State
-from softmj.core.validate import positive
+from softmj.core.validate import largest_magnitude, positive
 from softmj.errors import DivergenceError, SolverError
 
 #: A displacement larger than this many body sizes counts as divergence.
@@ -161,19 +161,21 @@ class Simulation:
     def check(self, state: State) -> None:
         """Raise DivergenceError if `state` is not finite or its displacement runs away."""
         for quantity in ("u", "v", "zeta"):
-            if not math.isfinite(float(getattr(state, quantity).sum())):
+            size = largest_magnitude(getattr(state, quantity))
+            if not math.isfinite(size):
                 raise self.divergence(state.step, state.t, quantity, "is not finite")
-        if state.u.size and np.abs(state.u).max() > self._runaway:
-            raise self.divergence(state.step, state.t, "u", f"exceeds {self._runaway:.3g} m")
+            if quantity == "u" and size > self._runaway:
+                raise self.divergence(state.step, state.t, "u", f"exceeds {self._runaway:.3g} m")
 
     def runaway_check(
         self, step: int, t: float, quantity: str, values: np.ndarray, scale: float
     ) -> None:
         """Raise DivergenceError naming step `step` at time t [s] if `values` (e.g. a velocity
         times dt [m]) is not finite or exceeds the runaway size; for checks inside a step."""
-        if not math.isfinite(float(values.sum())):
+        size = largest_magnitude(values)
+        if not math.isfinite(size):
             raise self.divergence(step, t, quantity, "is not finite")
-        if values.size and scale * np.abs(values).max() > self._runaway:
+        if scale * size > self._runaway:
             raise self.divergence(step, t, quantity, f"moves more than {self._runaway:.3g} m")
 
     def divergence(self, step: int, t: float, quantity: str, what: str) -> DivergenceError:

@@ -1,9 +1,11 @@
-"""Small input checks shared by the core: finite arrays and positive scalars, with named errors."""
+"""Small checks shared by the core: finite arrays and positive scalars, with named errors, and
+the one-pass magnitude the per-step divergence checks use."""
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from softmj.errors import SoftMJError
@@ -35,3 +37,15 @@ def positive(value: float, name: str, error: type[SoftMJError], allow_zero: bool
         bound = ">= 0" if allow_zero else "> 0"
         raise error(f"{name} must be {bound}, got {value!r}")
     return number
+
+
+@numba.njit(cache=True)
+def largest_magnitude(values: np.ndarray) -> float:
+    """max |v| over the entries of a float array in one pass (0 for an empty one), NaN if an
+    entry is NaN or inf: the divergence checks of every step."""
+    largest = 0.0
+    for v in values.flat:
+        if not math.isfinite(v):
+            return math.nan
+        largest = max(largest, abs(v))
+    return largest
