@@ -275,3 +275,16 @@ def test_symplectic_euler_far_above_its_limit_diverges_with_a_clear_message():
     assert step is not None and int(step.group(1)) == sim.state.step + 1
     assert re.search(r"\bu\b", message)  # the quantity
     assert np.isfinite(sim.state.u).all()  # the diverged state was not accepted
+
+
+def test_largest_magnitude_is_nan_on_any_non_finite_entry_and_exact_otherwise() -> None:
+    """The per-step divergence check's one pass: max |v| over any shape (0 when empty), NaN
+    if an entry is NaN or inf, and finite for finite entries whose sum would overflow."""
+    from softmj.core.validate import largest_magnitude
+
+    assert largest_magnitude(np.array([1.0, -3.5, 2.0])) == 3.5
+    assert largest_magnitude(np.array([[0.5, -2.0], [1.0, 0.0]])) == 2.0
+    assert largest_magnitude(np.zeros((0, 4))) == 0.0
+    assert largest_magnitude(np.array([1e308, 1e308, -1e308])) == 1e308
+    for bad in (np.nan, np.inf, -np.inf):
+        assert np.isnan(largest_magnitude(np.array([[0.0, 1.0], [bad, 2.0]])))
