@@ -88,6 +88,17 @@ def contact_frames(normal: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def contact_dofs(nodes: np.ndarray, d: int) -> np.ndarray:
+    """The d rows of each of these indices, index-major: [n0 d, n0 d + 1, ..., n1 d, ...]
+    (the DOFs of contacts on nodes n, or the rows of contacts n in a local problem)."""
+    dofs = np.empty(nodes.size * d, np.int64)
+    for i in range(nodes.size):
+        for a in range(d):
+            dofs[i * d + a] = nodes[i] * d + a
+    return dofs
+
+
+@numba.njit(cache=True)
 def _in_frames(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Components (c, d) of body-frame vectors (c, d) in each contact's frame (c, d, d)."""
     c, d = vectors.shape
@@ -503,12 +514,9 @@ def _newton_step(
     if n_on == 0:
         return new, True
     m = n_on * d
-    columns = np.empty(m, np.int64)  # the unknowns kept
+    columns = contact_dofs(on[:n_on], d)  # the unknowns kept
     kept = np.zeros(k, np.bool_)
-    for q in range(n_on):
-        for a in range(d):
-            columns[q * d + a] = on[q] * d + a
-            kept[on[q] * d + a] = True
+    kept[columns] = True
     A = np.empty((m, m)).T  # Fortran order, for LAPACK
     rhs = np.empty(m)
     row = np.empty(k)
@@ -796,16 +804,6 @@ def _has_repeats(values: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True)
-def contact_dofs(nodes: np.ndarray, d: int) -> np.ndarray:
-    """The DOFs of contacts on these nodes, node-major: [n0 d, n0 d + 1, ..., n1 d, ...]."""
-    dofs = np.empty(nodes.size * d, np.int64)
-    for i in range(nodes.size):
-        for a in range(d):
-            dofs[i * d + a] = nodes[i] * d + a
-    return dofs
-
-
-@numba.njit(cache=True)
 def solve_step(
     W: np.ndarray,
     normal: np.ndarray,
@@ -849,10 +847,7 @@ def solve_step(
     if live.size == 0:
         return forces, force, 0, 0, 0.0
     if live.size < c:
-        rows = np.empty(live.size * d, np.int64)
-        for q in range(live.size):
-            for a in range(d):
-                rows[q * d + a] = live[q] * d + a
+        rows = contact_dofs(live, d)
         kept = np.empty((rows.size, rows.size))
         for i in range(rows.size):
             for j in range(rows.size):
