@@ -269,11 +269,10 @@ def test_geom_motion_matches_mujoco_per_geom() -> None:
         assert np.abs(linear).max() > 0.1
         bodies = np.arange(m.nbody)
         position, rotation, angular, linear = side.body_motion(bodies)
+        np.testing.assert_array_equal(position, d.xpos)
+        np.testing.assert_array_equal(rotation, d.xmat.reshape(-1, 3, 3))
         for b in bodies:
-            x, R = side.body_pose(int(b))
             w, v = side.body_velocity(int(b))
-            np.testing.assert_array_equal(position[b], x)
-            np.testing.assert_array_equal(rotation[b], R)
             np.testing.assert_allclose(angular[b], w, rtol=0, atol=1e-13)
             np.testing.assert_allclose(linear[b], v, rtol=0, atol=1e-13)
 

@@ -177,18 +177,19 @@ class CoSimulation:
 
     def _move_fingers(self, soft: SoftBody) -> None:
         """Give each grasp of `soft` its finger's pose and velocity now."""
-        grasps = soft.grasps.values()
-        fingers = np.array([grasp.body for grasp in grasps], dtype=np.int64)
-        position, rotation, angular, linear = self.mujoco.body_motion(fingers)
-        for i, grasp in enumerate(grasps):
-            grasp.motion.update(
-                FingerMotion(self.time, position[i], rotation[i], linear[i], angular[i])
-            )
+        grasps = list(soft.grasps.values())
+        for grasp, motion in zip(grasps, self._motions([g.body for g in grasps]), strict=True):
+            grasp.motion.update(motion)
 
-    def _motion(self, body: int) -> FingerMotion:
-        position, rotation = self.mujoco.body_pose(body)
-        angular, linear = self.mujoco.body_velocity(body)
-        return FingerMotion(self.time, position, rotation, linear, angular)
+    def _motions(self, bodies: Sequence[int]) -> list[FingerMotion]:
+        """The poses and velocities of these finger bodies now (one compiled pass)."""
+        position, rotation, angular, linear = self.mujoco.body_motion(
+            np.asarray(bodies, dtype=np.int64)
+        )
+        return [
+            FingerMotion(self.time, position[i], rotation[i], linear[i], angular[i])
+            for i in range(len(bodies))
+        ]
 
     def grasp(self, geoms: Sequence[str], bodies: Sequence[str] | None = None) -> dict[str, int]:
         """Attach the nodes touching each pad geom to the pad's body; returns nodes per geom."""
@@ -206,7 +207,7 @@ class CoSimulation:
                 attached[geom_name] = attached.get(geom_name, 0) + int(nodes.size)
                 if nodes.size == 0:
                     continue
-                motion = self._motion(finger)
+                motion = self._motions([finger])[0]
                 anchors = anchor(soft.placement, soft.positions()[nodes], motion)
                 grasp = Grasp(f"grasp:{geom_name}", g, finger, nodes, anchors, motion)
                 rest = soft.spec.body.mesh.points

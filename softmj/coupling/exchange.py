@@ -17,11 +17,7 @@ import numpy as np
 from softmj.core.contact import ContactSet
 from softmj.coupling.detect import geom_table
 from softmj.coupling.record import BodyStep, Exchange
-from softmj.coupling.soft_body import SoftBody
-
-#: A shared read-only empty for steps without grasps.
-_NO_IDS = np.zeros(0, np.int64)
-_NO_IDS.setflags(write=False)
+from softmj.coupling.soft_body import SoftBody, held_arrays
 
 
 @numba.njit(cache=True)
@@ -185,14 +181,9 @@ def _held(
     whose constraint was active in the step (the arrays SoftBody keeps when all were)."""
     dim = soft.dim
     active = [grasp for grasp in soft.grasps.values() if grasp.name in multipliers]
-    if not active:
-        return _NO_IDS, np.zeros((0, dim)), _NO_IDS, _NO_IDS
-    values = np.concatenate([multipliers[grasp.name] for grasp in active]).reshape(-1, dim)
+    values = [multipliers[grasp.name] for grasp in active]
+    forces = np.concatenate(values).reshape(-1, dim) if values else np.zeros((0, dim))
     if len(active) == len(soft.grasps):
-        return soft.held, values, soft.held_geoms, soft.held_bodies
-    return (
-        np.concatenate([grasp.nodes for grasp in active]),
-        values,
-        np.concatenate([np.full(grasp.nodes.size, grasp.geom) for grasp in active]),
-        np.concatenate([np.full(grasp.nodes.size, grasp.body) for grasp in active]),
-    )
+        return soft.held, forces, soft.held_geoms, soft.held_bodies
+    nodes, geoms, bodies = held_arrays(active)
+    return nodes, forces, geoms, bodies

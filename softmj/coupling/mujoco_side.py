@@ -193,11 +193,6 @@ class MujocoSide:
             body = int(m.body_parentid[body])
         return -1
 
-    def body_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
-        """World position (3,) and rotation (3, 3) of body b's frame."""
-        d = self.data
-        return d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
-
     def _velocity(self, obj: int, index: int, origin: np.ndarray, body: int) -> np.ndarray:
         out = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, self.data, obj, index, out, 0)
@@ -227,8 +222,8 @@ class MujocoSide:
     def body_motion(
         self, bodies: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The same as `geom_motion` for the frames of these bodies (`body_pose` and
-        `body_velocity` for many at once)."""
+        """The same as `geom_motion` for the frames of these bodies (xpos, xmat and
+        `body_velocity`, for many at once)."""
         d = self.data
         return self._frames(d.xpos, d.xmat, bodies, bodies, self.body_velocity)
 

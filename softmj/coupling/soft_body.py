@@ -158,15 +158,10 @@ class SoftBody:
         """What the grasps fix until the next attach or detach, so steps do not rebuild it:
         held nodes with their pad geoms and finger bodies, shape (h,) each, in grasp order,
         and the boundary nodes left free to touch."""
-        grasps = list(self.grasps.values())
-        if not grasps:
-            self.held = self.held_geoms = self.held_bodies = np.zeros(0, np.int64)
-            self.free_boundary = self.boundary
-        else:
-            self.held = np.concatenate([g.nodes for g in grasps])
-            self.held_geoms = np.concatenate([np.full(g.nodes.size, g.geom) for g in grasps])
-            self.held_bodies = np.concatenate([np.full(g.nodes.size, g.body) for g in grasps])
-            self.free_boundary = np.setdiff1d(self.boundary, self.held)
+        self.held, self.held_geoms, self.held_bodies = held_arrays(list(self.grasps.values()))
+        self.free_boundary = (
+            np.setdiff1d(self.boundary, self.held) if self.held.size else self.boundary
+        )
         for array in (self.held, self.held_geoms, self.held_bodies, self.free_boundary):
             array.setflags(write=False)
 
@@ -180,3 +175,15 @@ class SoftBody:
             context.w_free,
             context.dt,
         )
+
+
+def held_arrays(grasps: Sequence[Grasp]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nodes these grasps hold, with each node's pad geom and finger body, shape (h,)
+    each, in grasp order."""
+    if not grasps:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return (
+        np.concatenate([g.nodes for g in grasps]),
+        np.concatenate([np.full(g.nodes.size, g.geom, np.int64) for g in grasps]),
+        np.concatenate([np.full(g.nodes.size, g.body, np.int64) for g in grasps]),
+    )
