@@ -294,8 +294,7 @@ class CoSimulation:
         for soft in self.bodies.values():
             body_step = self._soft_step(soft, states[soft.name], xipos)
             start = clock.perf_counter()
-            for exchange in body_step.exchanges:
-                wrenches[exchange.body] += exchange.applied
+            wrenches -= body_step.received
             record.bodies[soft.name] = body_step
             timings.exchange += clock.perf_counter() - start
         start = clock.perf_counter()
@@ -339,16 +338,11 @@ class CoSimulation:
         if not candidates.size:
             soft.solver.reset()
         try:
-            new = soft.sim.step(contact=contact if candidates.size else None)
+            soft.sim.step(contact=contact if candidates.size else None)
         except DivergenceError as error:
             raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
         if solved:
             forces, nodal = solved[0].forces, solved[0].force
-            if not math.isfinite(forces.sum()):  # the nodal force sums these
-                raise DivergenceError(
-                    f"soft body {soft.name!r}: non-finite contact force at step {new.step} "
-                    f"(t={new.t:.6g} s); nothing was sent to MuJoCo"
-                )
         else:
             forces, nodal = np.zeros((0, dim)), np.zeros(soft.spec.body.n_dofs)
         solved_at = clock.perf_counter()

@@ -3,10 +3,10 @@
 Each contact force f_i on soft node i (at p_i after the step) and each grasp multiplier is
 mapped to the world by the body's placement and attributed to the MuJoCo body of its geom;
 that body receives the exact opposite as a wrench about its centre of mass,
-[-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off. Taking the
-contacts and grasps to the world and summing the forces of each MuJoCo body are one compiled
-pass (numba) over the forces in their order: as numpy calls, their per-call overhead was most
-of the cost.
+[-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off. The wrenches
+are one compiled pass (numba) over the forces, written in place: as numpy calls, their
+per-call overhead was most of the cost. The world-frame arrays of the record (`BodyStep`)
+are computed only when read.
 """
 
 from __future__ import annotations
@@ -15,35 +15,9 @@ import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
-from softmj.coupling.detect import geom_table
-from softmj.coupling.record import BodyStep, Exchange
+from softmj.coupling.record import BodyStep, carrying, to_world
 from softmj.coupling.soft_body import SoftBody, held_arrays
-
-
-@numba.njit(cache=True)
-def _to_world(
-    nodes: np.ndarray,
-    forces: np.ndarray,
-    rest: np.ndarray,
-    u: np.ndarray,
-    frame: np.ndarray,
-    origin: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (rest + u mapped as Placement.to_world: origin + frame x) of these nodes and
-    their forces (frame f), both (m, 3)."""
-    dim = frame.shape[1]
-    points, world = np.empty((nodes.size, 3)), np.empty((nodes.size, 3))
-    for q in range(nodes.size):
-        n = nodes[q]
-        for r in range(3):
-            p = 0.0
-            f = 0.0
-            for j in range(dim):
-                p += frame[r, j] * (rest[n, j] + u[n * dim + j])
-                f += frame[r, j] * forces[q, j]
-            points[q, r] = origin[r] + p
-            world[q, r] = f
-    return points, world
+from softmj.errors import DivergenceError
 
 
 @numba.njit(cache=True)
@@ -73,51 +47,40 @@ def _add_wrenches(
 
 
 @numba.njit(cache=True)
-def _exchange(contacts, grasps, body, nodal, centres):
-    """One step's exchange, in the world: the contacts that carry a force (nodes, geom ids,
-    body ids, points, forces), the grasp points and forces, the net nodal contact force
-    frame (sum_n nodal_n) (3,), and per MuJoCo body b of `centres` (nbody, 3) the wrench
-    [sum f_i, sum (p_i - centres[b]) x f_i] it gives the soft body (nbody, 6) and how many
-    forces it gives (nbody,).
+def _received(
+    received: np.ndarray,
+    counts: np.ndarray,
+    forces: np.ndarray,
+    nodes: np.ndarray,
+    slots: np.ndarray,
+    slot_bodies: np.ndarray,
+    held: np.ndarray,
+    multipliers: np.ndarray,
+    held_bodies: np.ndarray,
+    rest: np.ndarray,
+    u: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
+    centres: np.ndarray,
+) -> bool:
+    """received[b] += [sum f_i, sum (p_i - centres[b]) x f_i] (nbody, 6) and counts[b] over
+    the contact forces that carry a force and the grasp multipliers given by MuJoCo body b,
+    in place; False (nothing added) if a contact force is not finite.
 
-    contacts: (forces (c, dim), nodes (c,), geom slots (c,), slot geom ids, slot body ids);
-    grasps: (held nodes (h,), multipliers (h, dim), pad geoms (h,), finger bodies (h,));
-    body: (rest positions (n, dim), u (n dim,), placement frame (3, dim), origin (3,)).
+    forces (c, dim) are per contact on `nodes` (c,) with geom slots `slots` (c,), whose
+    bodies are slot_bodies; held (h,), multipliers (h, dim), held_bodies (h,) the grasps;
+    rest, u, frame, origin place the nodes in the world (see `to_world`).
     """
-    forces, nodes, slots, ids, bodies = contacts
-    held, multipliers, _, held_bodies = grasps
-    rest, u, frame, origin = body
-    c, dim = forces.shape
-    keep = np.empty(c, np.int64)
-    m = 0
-    for i in range(c):
-        for j in range(dim):
-            if forces[i, j] != 0.0:
-                keep[m] = i
-                m += 1
-                break
-    keep = keep[:m]
-    out_nodes, geoms, owners = nodes[keep], ids[slots[keep]], bodies[slots[keep]]
-    points, world = _to_world(out_nodes, forces[keep], rest, u, frame, origin)
-    grasp_points, grasp_forces = _to_world(held, multipliers, rest, u, frame, origin)
-    sums = np.zeros(dim)
-    for k in range(nodal.size):
-        sums[k % dim] += nodal[k]
-    total = np.zeros(3)
-    for r in range(3):
-        for j in range(dim):
-            total[r] += frame[r, j] * sums[j]
-    wrenches = np.zeros((centres.shape[0], 6))
-    counts = np.zeros(centres.shape[0], np.int64)
-    _add_wrenches(wrenches, counts, world, points, owners, centres)
-    _add_wrenches(wrenches, counts, grasp_forces, grasp_points, held_bodies, centres)
-    return (
-        (out_nodes, geoms, owners, points, world),
-        (grasp_points, grasp_forces),
-        total,
-        wrenches,
-        counts,
-    )
+    for i in range(forces.shape[0]):
+        for j in range(forces.shape[1]):
+            if not np.isfinite(forces[i, j]):
+                return False
+    keep = carrying(forces)
+    points, world = to_world(nodes[keep], forces[keep], rest, u, frame, origin)
+    _add_wrenches(received, counts, world, points, slot_bodies[slots[keep]], centres)
+    points, world = to_world(held, multipliers, rest, u, frame, origin)
+    _add_wrenches(received, counts, world, points, held_bodies, centres)
+    return True
 
 
 def body_step(
@@ -128,8 +91,8 @@ def body_step(
     xipos: np.ndarray,
     record_state: bool = True,
 ) -> BodyStep:
-    """The step's forces on a soft body in the world frame, per MuJoCo body, with the
-    opposite wrenches about each body's centre of mass.
+    """The step's forces on a soft body with the wrench each MuJoCo body gave it (about its
+    centre of mass); DivergenceError, with nothing sent to MuJoCo, if a force is not finite.
 
     Args:
         soft: the soft body, already advanced to the end of the step.
@@ -137,41 +100,33 @@ def body_step(
         forces: per-candidate contact force on the body [N], shape (c, dim), core frame.
         nodal: the nodal contact force the integrator applied [N], shape (n_dofs,).
         xipos: MuJoCo bodies' centres of mass at the step start [m], shape (nbody, 3).
-        record_state: keep a copy of the displacement u.
+        record_state: keep the displacement u in the record.
     """
     placement, state = soft.placement, soft.state
-    table = geom_table(soft.geoms)
-    contacts = (forces, candidates.nodes, candidates.obstacle, table.ids, table.bodies)
     body = (soft.spec.body.mesh.points, state.u, placement.frame, placement.position)
     grasps = _held(soft, state.multipliers)
-    (nodes, geoms, owners, points, on_soft), (grasp_points, grasp_forces), total, wrench, counts = (
-        _exchange(contacts, grasps, body, nodal, xipos)
-    )
-    step = BodyStep(
-        contact_points=points,
-        contact_forces=on_soft,
-        contact_geoms=geoms,
-        contact_nodes=nodes,
-        contact_bodies=owners,
-        grasp_points=grasp_points,
-        grasp_forces=grasp_forces,
-        grasp_geoms=grasps[2],
-        grasp_bodies=grasps[3],
-        u=state.u.copy() if record_state else None,
-        contact_total=total,
-    )
-    # [force, torque about xipos] on the soft body from each MuJoCo body
-    for b in np.flatnonzero(counts).tolist():
-        received = wrench[b]
-        step.exchanges.append(
-            Exchange(
-                body=b,
-                force_on_soft=received[:3],
-                torque_on_soft=received[3:],
-                applied=-received,
-            )
+    nbody = xipos.shape[0]
+    received, counts = np.zeros((nbody, 6)), np.zeros(nbody, np.int64)
+    slots = soft.geom_slots
+    if not _received(
+        received,
+        counts,
+        forces,
+        candidates.nodes,
+        candidates.obstacle,
+        slots[:, 1],
+        grasps[0],
+        grasps[1],
+        grasps[3],
+        *body,
+        xipos,
+    ):
+        raise DivergenceError(
+            f"soft body {soft.name!r}: non-finite contact force at step {state.step} "
+            f"(t={state.t:.6g} s); nothing was sent to MuJoCo"
         )
-    return step
+    u = state.u if record_state else None
+    return BodyStep(candidates, forces, slots, body, grasps, nodal, received, counts, u)
 
 
 def _held(
@@ -179,6 +134,8 @@ def _held(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The held nodes, their multipliers (h, dim), pad geoms and finger bodies, of the grasps
     whose constraint was active in the step (the arrays SoftBody keeps when all were)."""
+    if not soft.grasps:
+        return soft.held, soft.no_multipliers, soft.held_geoms, soft.held_bodies
     dim = soft.dim
     active = [grasp for grasp in soft.grasps.values() if grasp.name in multipliers]
     values = [multipliers[grasp.name] for grasp in active]

@@ -4,13 +4,72 @@
 soft body, grasp points and forces, the displacement u if asked, and one `Exchange` per MuJoCo
 body it touched: force and torque the soft body received from that body, and the wrench applied
 to it), plus the total wrench written to each MuJoCo body. `Timings` splits the wall time.
+
+A BodyStep keeps the step's forces as the soft step produced them (core frame, per
+candidate) with the wrench each MuJoCo body received; its world-frame arrays are computed
+when first read, in one compiled pass. A step nobody inspects then costs only the wrenches
+MuJoCo needs.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
+import numba
 import numpy as np
+
+from softmj.core.contact import ContactSet
+
+
+@numba.njit(cache=True)
+def carrying(forces: np.ndarray) -> np.ndarray:
+    """Indices of the rows of `forces` (c, dim) with a nonzero component: the contacts that
+    carry a force."""
+    c, dim = forces.shape
+    keep = np.empty(c, np.int64)
+    m = 0
+    for i in range(c):
+        for j in range(dim):
+            if forces[i, j] != 0.0:
+                keep[m] = i
+                m += 1
+                break
+    return keep[:m]
+
+
+@numba.njit(cache=True)
+def to_world(
+    nodes: np.ndarray,
+    forces: np.ndarray,
+    rest: np.ndarray,
+    u: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (rest + u mapped as Placement.to_world: origin + frame x) of these nodes and
+    their forces (frame f), both (m, 3)."""
+    dim = frame.shape[1]
+    points, world = np.empty((nodes.size, 3)), np.empty((nodes.size, 3))
+    for q in range(nodes.size):
+        n = nodes[q]
+        for r in range(3):
+            p = 0.0
+            f = 0.0
+            for j in range(dim):
+                p += frame[r, j] * (rest[n, j] + u[n * dim + j])
+                f += frame[r, j] * forces[q, j]
+            points[q, r] = origin[r] + p
+            world[q, r] = f
+    return points, world
+
+
+@numba.njit(cache=True)
+def _contacts_in_world(forces, nodes, slots, ids, bodies, rest, u, frame, origin):
+    """The contacts that carry a force: nodes, geom ids, body ids, world points and forces."""
+    keep = carrying(forces)
+    points, world = to_world(nodes[keep], forces[keep], rest, u, frame, origin)
+    return nodes[keep], ids[slots[keep]], bodies[slots[keep]], points, world
 
 
 @dataclass(frozen=True)
@@ -40,40 +99,120 @@ class Exchange:
 
 @dataclass
 class BodyStep:
-    """One soft body in one coupling step (forces on the soft body, world frame).
+    """One soft body in one coupling step, as the soft step produced it.
 
     Attributes:
-        contact_points: positions of contacting nodes at the step's end [m], shape (c, 3).
-        contact_forces: contact force on each of those nodes [N], shape (c, 3).
-        contact_geoms: MuJoCo geom id of each contact, shape (c,).
-        contact_nodes: node index of each contact, shape (c,).
-        contact_bodies: MuJoCo body id of each contact's geom, shape (c,).
-        grasp_points, grasp_forces, grasp_geoms, grasp_bodies: the same for grasped nodes
-            (the forces are the grasp multipliers).
+        contacts: the step's contact candidates (core frame; `obstacle` are slots of `geoms`).
+        forces: contact force of each candidate on the body [N], shape (c, dim), core frame.
+        geoms: MuJoCo geom id (column 0) and body id (column 1) of each slot, shape (g, 2).
+        body: rest positions (n, dim), u after the step (n dim,), placement frame (3, dim)
+            and origin (3,): what maps core points and forces to the world.
+        grasps: held nodes (h,), their multipliers (h, dim) [N], pad geoms (h,) and finger
+            bodies (h,) of the grasps active in the step.
+        nodal: the nodal contact force the integrator applied [N], shape (n_dofs,).
+        received: force and torque (about xipos at the step start) [N, N m] the soft body
+            received from each MuJoCo body, shape (nbody, 6); MuJoCo was given minus this.
+        counts: how many forces each MuJoCo body gave, shape (nbody,).
         u: displacement after the step [m], shape (n_dofs,), or None if not recorded.
-        contact_total: net contact force the integrator applied [N], shape (3,).
-        exchanges: one per MuJoCo body touched.
+
+    The world-frame views (contact_points, contact_forces, contact_geoms, contact_nodes,
+    contact_bodies for the contacts that carry a force; grasp_points, grasp_forces,
+    grasp_geoms, grasp_bodies; contact_total; exchanges) are computed when first read.
     """
 
-    contact_points: np.ndarray
-    contact_forces: np.ndarray
-    contact_geoms: np.ndarray
-    contact_nodes: np.ndarray
-    contact_bodies: np.ndarray
-    grasp_points: np.ndarray
-    grasp_forces: np.ndarray
-    grasp_geoms: np.ndarray
-    grasp_bodies: np.ndarray
+    contacts: ContactSet
+    forces: np.ndarray
+    geoms: np.ndarray
+    body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    grasps: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    nodal: np.ndarray
+    received: np.ndarray
+    counts: np.ndarray
     u: np.ndarray | None
-    contact_total: np.ndarray
-    exchanges: list[Exchange] = field(default_factory=list)
+
+    @cached_property
+    def _contact_view(self) -> tuple[np.ndarray, ...]:
+        return _contacts_in_world(
+            self.forces,
+            self.contacts.nodes,
+            self.contacts.obstacle,
+            self.geoms[:, 0],
+            self.geoms[:, 1],
+            *self.body,
+        )
+
+    @property
+    def contact_nodes(self) -> np.ndarray:
+        """Node index of each contact that carries a force, shape (c,)."""
+        return self._contact_view[0]
+
+    @property
+    def contact_geoms(self) -> np.ndarray:
+        """MuJoCo geom id of each contact, shape (c,)."""
+        return self._contact_view[1]
+
+    @property
+    def contact_bodies(self) -> np.ndarray:
+        """MuJoCo body id of each contact's geom, shape (c,)."""
+        return self._contact_view[2]
+
+    @property
+    def contact_points(self) -> np.ndarray:
+        """Positions of the contacting nodes at the step's end [m], shape (c, 3)."""
+        return self._contact_view[3]
+
+    @property
+    def contact_forces(self) -> np.ndarray:
+        """Contact force on each of those nodes [N], shape (c, 3)."""
+        return self._contact_view[4]
+
+    @cached_property
+    def _grasp_view(self) -> tuple[np.ndarray, np.ndarray]:
+        held, multipliers = self.grasps[0], self.grasps[1]
+        return to_world(held, multipliers, *self.body)
+
+    @property
+    def grasp_points(self) -> np.ndarray:
+        """Positions of the grasped nodes at the step's end [m], shape (h, 3)."""
+        return self._grasp_view[0]
+
+    @property
+    def grasp_forces(self) -> np.ndarray:
+        """The grasp multipliers: forces on the grasped nodes [N], shape (h, 3)."""
+        return self._grasp_view[1]
+
+    @property
+    def grasp_geoms(self) -> np.ndarray:
+        """Pad geom id of each grasped node, shape (h,)."""
+        return self.grasps[2]
+
+    @property
+    def grasp_bodies(self) -> np.ndarray:
+        """Finger body id of each grasped node, shape (h,)."""
+        return self.grasps[3]
+
+    @property
+    def contact_total(self) -> np.ndarray:
+        """Net contact force the integrator applied [N], shape (3,) (world frame)."""
+        frame = self.body[2]
+        return frame @ self.nodal.reshape(-1, frame.shape[1]).sum(axis=0)
+
+    @cached_property
+    def exchanges(self) -> list[Exchange]:
+        """One Exchange per MuJoCo body this soft body touched in the step."""
+        return [
+            Exchange(
+                body=b,
+                force_on_soft=self.received[b, :3],
+                torque_on_soft=self.received[b, 3:],
+                applied=-self.received[b],
+            )
+            for b in np.flatnonzero(self.counts).tolist()
+        ]
 
     def force_from(self, body: int) -> np.ndarray:
         """Net force [N] (3,) this soft body received from MuJoCo body `body` (0 if none)."""
-        for exchange in self.exchanges:
-            if exchange.body == body:
-                return exchange.force_on_soft
-        return np.zeros(3)
+        return self.received[body, :3].copy()
 
 
 @dataclass
