@@ -202,22 +202,76 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
             np.testing.assert_allclose(frames[:, 1], t1, atol=1e-15)
 
 
-def test_cholesky_solve_matches_lapack_lu_and_rejects_indefinite_matrices() -> None:
-    """The Newton steps' Cholesky path: on a symmetric positive definite matrix (Fortran
-    order, as the step builds it) it gives np.linalg.solve's answer and leaves the matrix as
-    it was; on an indefinite one it reports dpotrf's info > 0 and leaves the right-hand side
-    alone, so the step can fall back to LU."""
+def _solved(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> np.ndarray:
+    """`_memo_solve` on copies (A in Fortran order, as the Newton step builds it)."""
+    x = b.copy()
+    assert delassus._memo_solve(np.asfortranarray(A), x, symmetric, key, memo) == 0
+    return x
+
+
+def test_newton_solves_factor_anew_with_cholesky_or_lu_and_match_numpy() -> None:
+    """The Newton steps' dense solve, with no factor kept: a symmetric positive definite
+    matrix is factored by Cholesky, an indefinite or unsymmetric one by LU, and each gives
+    np.linalg.solve's answer (LAPACK's LU with partial pivoting, an independent solve)."""
     rng = np.random.default_rng(31)
     for m in (1, 7, 56):
         B = rng.standard_normal((m, m))
-        spd = np.asfortranarray(B @ B.T + m * np.eye(m))
-        kept = spd.copy()
-        rhs = rng.standard_normal(m)
-        x = rhs.copy()
-        assert delassus._cholesky_solve(spd, x) == 0
-        np.testing.assert_allclose(x, np.linalg.solve(kept, rhs), rtol=1e-12, atol=0)
-        np.testing.assert_array_equal(spd, kept)
-        indefinite = np.asfortranarray(spd - 2.0 * np.linalg.eigvalsh(spd).max() * np.eye(m))
-        y = rhs.copy()
-        assert delassus._cholesky_solve(indefinite, y) > 0
-        np.testing.assert_array_equal(y, rhs)
+        spd = B @ B.T + m * np.eye(m)
+        indefinite = spd - 2.0 * np.linalg.eigvalsh(spd).max() * np.eye(m)
+        unsymmetric = spd + 0.3 * m * rng.standard_normal((m, m))
+        b = rng.standard_normal(m)
+        key = np.arange(m, dtype=np.int64)
+        for A, symmetric, kind in (
+            (spd, True, delassus._CHOLESKY),
+            (indefinite, True, delassus._LU),
+            (unsymmetric, False, delassus._LU),
+        ):
+            memo = delassus.factor_memo(m + 3)  # room to spare, as a contact solver keeps it
+            kept = A.copy()
+            x = _solved(A, b, symmetric, key, memo)
+            np.testing.assert_allclose(x, np.linalg.solve(kept, b), rtol=1e-10, atol=1e-12)
+            np.testing.assert_array_equal(A, kept)
+            assert memo[0][:2].tolist() == [m, kind]
+
+
+def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -> None:
+    """A factor kept for the same key serves the same matrix (exact to round-off) and a
+    matrix moved a little (iterative refinement to a backward error below 1e-13) without
+    being factored again; a matrix moved far, or another key, is factored anew. Checked
+    against np.linalg.solve, and by whether the kept factor changed."""
+    rng = np.random.default_rng(5)
+    m = 40
+    B = rng.standard_normal((m, m))
+    A = B @ B.T + m * np.eye(m)
+    b = rng.standard_normal(m)
+    key = np.arange(m, dtype=np.int64)
+    memo = delassus.factor_memo(m)
+    _solved(A, b, True, key, memo)
+    factor = memo[2].copy()
+    E = rng.standard_normal((m, m))
+    for moved in (A, A + 1e-8 * (E + E.T), A + 1e-3 * (E + E.T)):
+        x = _solved(moved, b, True, key, memo)
+        np.testing.assert_allclose(x, np.linalg.solve(moved, b), rtol=1e-10, atol=1e-13)
+        residual = np.abs(b - moved @ x).max()
+        scale = np.abs(moved).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
+        assert residual <= delassus.LAGGED_BACKWARD_ERROR * scale
+        np.testing.assert_array_equal(memo[2], factor)  # no new factor: refined on the old
+    far = A + 0.5 * m * np.eye(m)
+    np.testing.assert_allclose(_solved(far, b, True, key, memo), np.linalg.solve(far, b))
+    assert not np.array_equal(memo[2], factor)  # factored anew
+    factor = memo[2].copy()
+    other = key[::-1].copy()
+    np.testing.assert_allclose(_solved(far, b, True, other, memo), np.linalg.solve(far, b))
+    np.testing.assert_array_equal(memo[1][:m], other)  # the new factor is kept for its key
+
+
+def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> None:
+    """A singular matrix: dgetrf's info > 0, the right-hand side untouched and no factor
+    kept (the next solve factors afresh)."""
+    A = np.asfortranarray(np.ones((3, 3)))
+    b = np.array([1.0, 2.0, 3.0])
+    memo = delassus.factor_memo(3)
+    x = b.copy()
+    assert delassus._memo_solve(A, x, True, np.arange(3, dtype=np.int64), memo) > 0
+    np.testing.assert_array_equal(x, b)
+    assert memo[0][1] == delassus._NO_FACTOR

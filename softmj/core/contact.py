@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from softmj.core.delassus import contact_dofs, solve_step
+from softmj.core.delassus import contact_dofs, factor_memo, solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
@@ -213,6 +213,7 @@ def solve_contacts(
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
     max_push_out_speed: float | None = None,
     newton_every: int = DEFAULT_NEWTON_EVERY,
+    memo: tuple[np.ndarray, ...] | None = None,
 ) -> ContactResult:
     """Contact forces satisfying Signorini and Coulomb at the end of the step.
 
@@ -231,6 +232,9 @@ def solve_contacts(
         max_push_out_speed: if set [m/s], an existing penetration is removed at most this fast
             (-g/dt is capped), so deep penetrations resolve over several steps instead of
             ejecting the node in one; None removes any penetration within the step.
+        memo: a `softmj.core.delassus.factor_memo` of at least c dim unknowns that keeps the
+            last Newton factor for the next solve (a persistent contact set then reuses it);
+            None solves with a fresh one.
 
     Contacts on held DOFs (zero normal compliance: fixed or prescribed nodes) get no force; the
     constraint reaction carries their load.
@@ -246,6 +250,8 @@ def solve_contacts(
         )
         dofs = contact_dofs(contacts.nodes, dim)
         warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
+        if memo is None or memo[1].size < dofs.size:
+            memo = factor_memo(dofs.size)
         forces, force, sweeps, newton, residual = solve_step(
             context.delassus(dofs),
             contacts.normal,
@@ -262,6 +268,7 @@ def solve_contacts(
             max_iterations,
             newton_every,
             warm_start is not None,
+            memo,
         )
     else:
         forces, force = np.zeros((0, dim)), np.zeros(context.w_free.size)
@@ -283,7 +290,8 @@ def solve_contacts(
 class ContactSolver:
     """`solve_contacts` with a warm start: the last forces of nodes still touching the same
     obstacle seed the next step (a node that leaves contact is forgotten, so it gets zero),
-    so a persistent contact set is solved by one or two active-set Newton steps."""
+    so a persistent contact set is solved by one or two active-set Newton steps, on the
+    Newton factor kept from the last step while the contacts and their statuses stay."""
 
     def __init__(
         self,
@@ -308,6 +316,8 @@ class ContactSolver:
         keys, warm = _warm_start(
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
+        if self._memo[1].size < contacts.size * dim:  # room to spare: contact sets vary
+            self._memo = factor_memo(2 * contacts.size * dim)
         result = solve_contacts(
             context,
             contacts,
@@ -316,6 +326,7 @@ class ContactSolver:
             rtol=self.rtol,
             max_iterations=self.max_iterations,
             max_push_out_speed=self.max_push_out_speed,
+            memo=self._memo,
         )
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
@@ -323,9 +334,10 @@ class ContactSolver:
         return result
 
     def reset(self) -> None:
-        """Forget the warm start."""
+        """Forget the warm start and the Newton factor."""
         self._keys_last = self._nodes = self._obstacles = np.zeros(0, np.int64)
         self._forces = np.zeros((0, 0))
+        self._memo = factor_memo(0)
 
 
 @numba.njit(cache=True)

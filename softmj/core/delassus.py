@@ -43,13 +43,25 @@ NEWTON_STEPS = 8
 #: A compliance below this fraction of the largest is on held DOFs (floored or dropped).
 HELD_COMPLIANCE = 1e-12
 
-# numba's bindings of LAPACK (scipy's): info = dgesv(kind, n, nrhs, a, lda, ipiv, b, ldb) and
+#: A Newton matrix for the same contacts and statuses as the factor kept from the last one
+#: (the next Newton step of a solve, or the next coupling step of a persistent contact set,
+#: whose matrix moves only with the contact frames) is solved on that factor by iterative
+#: refinement, with up to this many corrections ...
+LAGGED_CORRECTIONS = 3
+#: ... until the backward error |b - A x| / (|A| |x| + |b|) (max norms) is below this (a
+#: direct solve reaches about 1e-16); otherwise the matrix is factored anew.
+LAGGED_BACKWARD_ERROR = 1e-13
+
+# numba's bindings of LAPACK (scipy's), a overwritten by the factor (Fortran order, leading
+# dimension lda): info = dgetrf(kind, m, n, a, lda, ipiv) (LU, 1-based row swaps ipiv),
+# info = dpotrf(kind, uplo, n, a, lda) (Cholesky, in a's lower triangle), and
 # info = dgelsd(kind, m, n, nrhs, a, lda, b, ldb, s, rcond, rank), b overwritten by the solution.
-_dgesv = _LAPACK().numba_xgesv(numba.types.float64)
-_dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
-# info = dpotrf(kind, uplo, n, a, lda): the Cholesky factor in a's lower triangle.
+_dgetrf = _LAPACK().numba_xxgetrf(numba.types.float64)
 _dpotrf = _LAPACK().numba_xxpotrf(numba.types.float64)
+_dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
 _DOUBLE, _LOWER = ord("d"), ord("L")
+#: Kinds of factor a memo holds (`factor_memo`).
+_NO_FACTOR, _CHOLESKY, _LU = 0, 1, 2
 #: Columns of the per-contact PGS constants (`_sweep_constants`).
 _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
 
@@ -200,6 +212,7 @@ class Delassus:
         self.shape = self.y0.shape  # (c, d)
         # A tangential direction held by a constraint has no compliance: its alpha is floored.
         self.wnn, self.alpha, self.floor = _compliances(self.Wl, self.shape[1])
+        self.memo = factor_memo(self.Wl.shape[0])  # the last Newton factor (`_memo_solve`)
 
     def velocity(self, p: np.ndarray) -> np.ndarray:
         """Relative velocities y0 + Wl p [m/s] of forces p, shape (c, d)."""
@@ -227,6 +240,7 @@ class Delassus:
             self.redundant,
             np.ascontiguousarray(p, dtype=np.float64),
             np.ascontiguousarray(y, dtype=np.float64),
+            self.memo,
         )
         if not solved:
             raise np.linalg.LinAlgError("singular Newton matrix")
@@ -255,6 +269,7 @@ def newton(
         np.ascontiguousarray(y, dtype=np.float64),
         float(residual),
         float(tol),
+        local.memo,
     )
 
 
@@ -287,6 +302,7 @@ def solve(
         int(max_iterations),
         int(newton_every),
         bool(newton_first),
+        local.memo,
     )
 
 
@@ -444,28 +460,130 @@ def _jacobian_row(
     return p[i, a] - radius * direction[t]
 
 
+def factor_memo(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Room for the Newton factor of up to k unknowns, kept between solves: meta (4,) (the
+    factor's size m, its kind: none, Cholesky or LU, and the counts of solves done on a kept
+    factor and of factorizations), the key of the contacts and statuses the factor was made
+    for (k,), the factor (k, k) in Fortran order and LU's row swaps (k,)."""
+    return (
+        np.array([0, _NO_FACTOR, 0, 0], np.int64),
+        np.zeros(k, np.int64),
+        np.zeros((k, k)).T,
+        np.zeros(k, F_INT_nptype),
+    )
+
+
 @numba.njit(cache=True)
-def _cholesky_solve(A: np.ndarray, rhs: np.ndarray) -> int:
-    """rhs = A^{-1} rhs in place for a symmetric positive definite A (m, m) in Fortran order,
-    by LAPACK's Cholesky of its lower triangle on a copy (A is left as it is); returns
-    dpotrf's info: 0, or > 0 (rhs untouched) if A is not positive definite."""
-    m = rhs.size
-    factor = np.empty((m, m)).T  # Fortran order, for LAPACK
-    factor[:, :] = A
-    info = _dpotrf(_DOUBLE, _LOWER, m, factor.ctypes, m)
+def _factor_solve(memo, m: int, x: np.ndarray) -> None:
+    """x = F^{-1} x in place with the memo's factor F of size m (Cholesky: L L^T; LU: P L U
+    with unit lower L). The loops run down the columns of the Fortran-order factor."""
+    meta, _, factor, pivots = memo
+    cholesky = meta[1] == _CHOLESKY
+    if not cholesky:
+        for i in range(m):  # the row swaps, in order
+            j = pivots[i] - 1
+            if j != i:
+                x[i], x[j] = x[j], x[i]
+    for j in range(m):  # L y = x, by columns
+        if cholesky:
+            x[j] /= factor[j, j]
+        xj = x[j]
+        for i in range(j + 1, m):
+            x[i] -= factor[i, j] * xj
+    if cholesky:
+        for i in range(m - 1, -1, -1):  # L^T x = y: row i of L^T is column i of L
+            total = x[i]
+            for j in range(i + 1, m):
+                total -= factor[j, i] * x[j]
+            x[i] = total / factor[i, i]
+        return
+    for j in range(m - 1, -1, -1):  # U x = y, by columns
+        x[j] /= factor[j, j]
+        xj = x[j]
+        for i in range(j):
+            x[i] -= factor[i, j] * xj
+
+
+@numba.njit(cache=True)
+def _backward_error(A: np.ndarray, x: np.ndarray, b: np.ndarray, r: np.ndarray) -> float:
+    """r = b - A x (A (m, m) in Fortran order, by columns) and the backward error
+    |r| / (|A| |x| + |b|), max norms (|A| the largest row sum of |A|)."""
+    m = b.size
+    rows = np.zeros(m)
+    r[:] = b
+    for j in range(m):
+        xj = x[j]
+        for i in range(m):
+            r[i] -= A[i, j] * xj
+            rows[i] += abs(A[i, j])
+    worst = scale_a = scale_x = scale_b = 0.0
+    for i in range(m):
+        worst, scale_a = max(worst, abs(r[i])), max(scale_a, rows[i])
+        scale_x, scale_b = max(scale_x, abs(x[i])), max(scale_b, abs(b[i]))
+    scale = scale_a * scale_x + scale_b
+    return worst / scale if scale > 0.0 else worst
+
+
+@numba.njit(cache=True)
+def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
+    """Factor A (m, m) into the memo, made for `key` (m,): Cholesky if `symmetric` and A is
+    positive definite, else LU; returns 0, or LAPACK's info > 0 for a singular A (the memo
+    then holds no factor)."""
+    meta, keys, factor, pivots = memo
+    m = A.shape[0]
+    k = factor.shape[0]
+    info = 1
+    if symmetric:
+        factor[:m, :m] = A
+        info = _dpotrf(_DOUBLE, _LOWER, m, factor.ctypes, k)
+        meta[1] = _CHOLESKY
+    if info != 0:  # not symmetric, or not positive definite to round-off
+        factor[:m, :m] = A
+        info = _dgetrf(_DOUBLE, m, m, factor.ctypes, k, pivots.ctypes)
+        meta[1] = _LU
     if info != 0:
+        meta[1] = _NO_FACTOR
         return info
-    for i in range(m):  # L y = rhs
-        total = rhs[i]
-        for j in range(i):
-            total -= factor[i, j] * rhs[j]
-        rhs[i] = total / factor[i, i]
-    for i in range(m - 1, -1, -1):  # L^T x = y
-        total = rhs[i]
-        for j in range(i + 1, m):
-            total -= factor[j, i] * rhs[j]
-        rhs[i] = total / factor[i, i]
+    meta[0] = m
+    keys[:m] = key
     return 0
+
+
+@numba.njit(cache=True)
+def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
+    """b = A^{-1} b in place, A (m, m) in Fortran order; returns 0, or info > 0 (b untouched)
+    if A is singular.
+
+    If the memo holds a factor made for the same key, A is solved on it by iterative
+    refinement (`LAGGED_CORRECTIONS`, `LAGGED_BACKWARD_ERROR`): exact in one correction when
+    A is the matrix factored, a few when it moved a little. Otherwise, or if the refinement
+    does not get there (or gains less than a factor 100 per correction), A is factored into
+    the memo (`_factor`) and solved directly.
+    """
+    meta, keys = memo[0], memo[1]
+    m = b.size
+    if meta[1] != _NO_FACTOR and meta[0] == m and (keys[:m] == key).all():
+        x = b.copy()
+        _factor_solve(memo, m, x)
+        r = np.empty(m)
+        error = _backward_error(A, x, b, r)
+        for _ in range(LAGGED_CORRECTIONS):
+            if not error > LAGGED_BACKWARD_ERROR:
+                break
+            _factor_solve(memo, m, r)
+            x += r
+            last, error = error, _backward_error(A, x, b, r)
+            if not error < 1e-2 * last:
+                break
+        if error <= LAGGED_BACKWARD_ERROR:
+            b[:] = x
+            meta[2] += 1
+            return 0
+    meta[3] += 1
+    info = _factor(A, symmetric, key, memo)
+    if info == 0:
+        _factor_solve(memo, m, b)
+    return info
 
 
 @numba.njit(cache=True)
@@ -478,14 +596,16 @@ def _newton_step(
     redundant: bool,
     p: np.ndarray,
     y: np.ndarray,
+    memo,
 ) -> tuple[np.ndarray, bool]:
     """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
 
     Statuses from the augmented forces zn = p_n - (y_n + rate)/wnn, zt = p_t - y_t/alpha:
     separated if zn <= 0 (p = 0), else sticking if |zt| <= mu zn (y_n + rate = 0, y_t = 0)
     or sliding along zt/|zt| (y_n + rate = 0, p_t = mu zn zt/|zt|, linearized). Separated
-    contacts drop out; one dense solve on the others gives the new forces. Returns them and
-    False (with zero forces) if the solve met a singular matrix.
+    contacts drop out; one dense solve on the others gives the new forces (`_memo_solve`, on
+    the factor kept in `memo` when it was made for the same statuses). Returns them and False
+    (with zero forces) if the solve met a singular matrix.
     """
     c, d = p.shape
     k = c * d
@@ -548,13 +668,12 @@ def _newton_step(
         info = _dgelsd(
             _DOUBLE, m, m, 1, A.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
         )
-    else:
-        info = 1
-        if not sliding:  # A = Wl on the contacts kept: a principal block of the SPD Wl
-            info = _cholesky_solve(A, rhs)
-        if info != 0:  # sliding rows, or Wl not positive definite to round-off
-            pivots = np.empty(m, F_INT_nptype)
-            info = _dgesv(_DOUBLE, m, 1, A.ctypes, m, pivots.ctypes, rhs.ctypes, m)
+    else:  # with no sliding row A is a principal block of the SPD Wl: Cholesky
+        key = np.empty(m, np.int64)  # the contacts kept and which of them slide
+        for q in range(n_on):
+            for a in range(d):
+                key[q * d + a] = 2 * on[q] + slide[on[q]]
+        info = _memo_solve(A, rhs, not sliding, key, memo)
     if info != 0:  # a singular matrix (dgesv) or an SVD that did not converge (dgelsd)
         return new, False
     for q in range(n_on):  # rhs is now the step
@@ -576,13 +695,14 @@ def _newton(
     y: np.ndarray,
     residual: float,
     tol: float,
+    memo,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
     """`newton` on the problem's arrays."""
     best_p, best_y, best = p, y, residual
     residuals = np.empty(p.shape[0])
     steps = 0
     for _ in range(NEWTON_STEPS):
-        p, solved = _newton_step(Wl, rate, mu, wnn, alpha, redundant, p, y)
+        p, solved = _newton_step(Wl, rate, mu, wnn, alpha, redundant, p, y, memo)
         if not solved:
             break
         steps += 1
@@ -757,6 +877,7 @@ def _solve(
     max_iterations: int,
     newton_every: int,
     newton_first: bool,
+    memo,
 ) -> tuple[np.ndarray, int, int, float]:
     """`solve` on the problem's arrays."""
     c, d = p.shape
@@ -772,7 +893,7 @@ def _solve(
     residual = math.inf
     if newton_first:
         p, y, residual, newton_steps = _newton(
-            Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol
+            Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol, memo
         )
     if not newton_first or residual == math.inf:
         residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
@@ -785,7 +906,7 @@ def _solve(
         residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
         if residual > tol and sweeps % newton_every == 0:
             trial, trial_y, trial_residual, steps = _newton(
-                Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol
+                Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol, memo
             )
             newton_steps += steps
             if trial_residual < residual:
@@ -820,6 +941,7 @@ def solve_step(
     max_iterations: int,
     newton_every: int,
     newton_first: bool,
+    memo,
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """One step's contacts from body-frame data, in one compiled call.
 
@@ -827,11 +949,12 @@ def solve_step(
     normal (c, d) the unit normals, w_free (n,) the step's free mean velocity, obstacle_velocity
     (c, d) the obstacles' surface velocities [m/s], gap (c,) the gaps [m] (removed within dt
     [s], at most at max_push_out [m/s]), mu (c,) the friction, nodes (c,) the contacts' nodes
-    (several contacts on a node make Wl singular) and warm (c, d) the warm start (body frame,
-    [N]). In the frames of the normals (`contact_frames`), the contacts not on held DOFs
-    (`local_problem`) are solved by `solve`; returns the forces on the body (c, d) in the body
-    frame (zero on held DOFs), the nodal force (n,), the PGS sweeps, the Newton steps and the
-    relative residual.
+    (several contacts on a node make Wl singular), warm (c, d) the warm start (body frame,
+    [N]) and memo a `factor_memo` of at least c d unknowns (the Newton factor, kept for the
+    next solve of the same contacts). In the frames of the normals (`contact_frames`), the
+    contacts not on held DOFs (`local_problem`) are solved by `solve`; returns the forces on
+    the body (c, d) in the body frame (zero on held DOFs), the nodal force (n,), the PGS
+    sweeps, the Newton steps and the relative residual.
     """
     c, d = normal.shape
     relative = np.empty((c, d))
@@ -870,6 +993,7 @@ def solve_step(
         max_iterations,
         newton_every,
         newton_first,
+        memo,
     )
     forces[live] = _from_frames(frames, p)
     for i in range(c):

@@ -30,7 +30,7 @@ import numpy as np
 
 from softmj.core.contact import ContactResult, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
-from softmj.coupling.detect import GeomStates, find_candidates, geom_table
+from softmj.coupling.detect import GeomStates, GeomTable, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
 from softmj.coupling.grasp import FingerMotion, Grasp, anchor
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, lookup, names
@@ -273,7 +273,9 @@ class CoSimulation:
 
     def geom_states(self, geoms: Sequence[GeomInfo]) -> GeomStates:
         """Poses and velocities of these geoms now (world frame)."""
-        table = geom_table(geoms)
+        return self._geom_states(geom_table(geoms))
+
+    def _geom_states(self, table: GeomTable) -> GeomStates:
         position, rotation, angular, linear = self.mujoco.geom_motion(table.ids, table.bodies)
         return GeomStates(position, rotation, linear, angular)
 
@@ -284,7 +286,7 @@ class CoSimulation:
         side.begin_step(dt)
         states: dict[str, GeomStates] = {}
         for soft in self.bodies.values():
-            states[soft.name] = self.geom_states(soft.geoms)
+            states[soft.name] = self._geom_states(soft.detector.table)
             if soft.grasps:
                 self._move_fingers(soft)
         xipos = side.data.xipos.copy()
@@ -316,16 +318,13 @@ class CoSimulation:
         dim, timings = soft.dim, self.timings
         start = clock.perf_counter()
         state = soft.state
-        candidates = find_candidates(
+        candidates = soft.detector.find(
             soft.placement,
             state.positions(soft.spec.body),
             state.v.reshape(-1, dim),
             soft.free_boundary,
-            soft.geoms,
             states,
-            soft.spec.margin,
             self.dt,
-            soft.spec.friction,
         )
         detected = clock.perf_counter()
         solved: list[ContactResult] = []

@@ -313,50 +313,72 @@ def find_candidates(
 
     They come geom by geom (in the order of `geoms`), nodes in the order of `nodes`.
     """
-    if nodes.size == 0 or not geoms:
-        return ContactSet.empty(placement.dim)
     dim = placement.dim
     if np.shape(positions)[1:] != (dim,) or np.shape(velocities) != np.shape(positions):
         raise CouplingError(f"positions and velocities must have shape (n, {dim})")
     if states.position.shape != (len(geoms), 3):
         raise CouplingError(f"{len(geoms)} geoms but geom states of shape {states.position.shape}")
-    table = geom_table(geoms)
-    body = (
+    return Detector(geoms, margin, friction).find(
+        placement,
         np.ascontiguousarray(positions, dtype=float),
         np.ascontiguousarray(velocities, dtype=float),
         np.ascontiguousarray(nodes, dtype=np.int64),
-        placement.position,
-        placement.frame,
-    )
-    shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
-    motion = (
-        states.position,
-        states.rotation,
-        states.linear,
-        states.angular,
-        table.rbound,
-        float(margin),
+        states,
         float(dt),
     )
-    convex_gap, convex_normal = _NO_CONVEX_GAP, _NO_CONVEX_NORMAL
-    if table.convex.size:
-        slots, local, reach = _convex_pairs(body, shapes, motion)
-        convex_gap, convex_normal = np.empty(slots.size), np.empty((slots.size, 3))
-        for slot in table.convex.tolist():
-            mine = np.flatnonzero(slots == slot)
-            convex_gap[mine], convex_normal[mine] = convex_hull_distance(
-                table.geoms[slot].hull, local[mine], exact_below=reach[slot]
-            )
-    body_friction = -np.inf if friction is None else float(friction)
-    found = _candidates(
-        body, shapes, motion, body_friction, float(MIN_IN_PLANE), convex_gap, convex_normal
-    )
-    nodes, normal, gap, velocity, mu, obstacle = found
-    return ContactSet.trusted(
-        nodes=nodes,
-        normal=normal,
-        gap=gap,
-        obstacle_velocity=velocity,
-        friction=mu,
-        obstacle=obstacle,
-    )
+
+
+class Detector:
+    """`find_candidates` for one soft body's geoms, margin and friction, with what does not
+    change between steps built once: what a coupling step calls, on arrays already checked."""
+
+    def __init__(self, geoms: Sequence[GeomInfo], margin: float, friction: float | None) -> None:
+        self.table = table = geom_table(geoms)
+        self.shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
+        self.margin = float(margin)
+        self.friction = -np.inf if friction is None else float(friction)
+
+    def find(
+        self,
+        placement: Placement,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        nodes: np.ndarray,
+        states: GeomStates,
+        dt: float,
+    ) -> ContactSet:
+        """The candidates (see `find_candidates`) from float64 C-contiguous positions and
+        velocities (n, dim), int64 nodes (k,) and the states of this detector's geoms."""
+        table, shapes = self.table, self.shapes
+        if nodes.size == 0 or not table.geoms:
+            return ContactSet.empty(placement.dim)
+        body = (positions, velocities, nodes, placement.position, placement.frame)
+        motion = (
+            states.position,
+            states.rotation,
+            states.linear,
+            states.angular,
+            table.rbound,
+            self.margin,
+            dt,
+        )
+        convex_gap, convex_normal = _NO_CONVEX_GAP, _NO_CONVEX_NORMAL
+        if table.convex.size:
+            slots, local, reach = _convex_pairs(body, shapes, motion)
+            convex_gap, convex_normal = np.empty(slots.size), np.empty((slots.size, 3))
+            for slot in table.convex.tolist():
+                mine = np.flatnonzero(slots == slot)
+                convex_gap[mine], convex_normal[mine] = convex_hull_distance(
+                    table.geoms[slot].hull, local[mine], exact_below=reach[slot]
+                )
+        nodes, normal, gap, velocity, mu, obstacle = _candidates(
+            body, shapes, motion, self.friction, MIN_IN_PLANE, convex_gap, convex_normal
+        )
+        return ContactSet.trusted(
+            nodes=nodes,
+            normal=normal,
+            gap=gap,
+            obstacle_velocity=velocity,
+            friction=mu,
+            obstacle=obstacle,
+        )

@@ -20,6 +20,7 @@ from softmj.core.contact import ContactSet, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.core.problem import DEFAULT_ALPHA, State
 from softmj.core.simulation import Simulation
+from softmj.coupling.detect import Detector
 from softmj.coupling.grasp import Grasp
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
 from softmj.coupling.placement import Placement
@@ -113,7 +114,8 @@ class SoftBody:
         self.no_multipliers = np.zeros((0, spec.body.dim))  # the grasp forces while none
         for array in (self.geom_slots, self.no_multipliers):
             array.setflags(write=False)
-        self.boundary = spec.body.mesh.boundary_nodes()
+        self.boundary = spec.body.mesh.boundary_nodes().astype(np.int64)
+        self.detector = Detector(self.geoms, spec.margin, spec.friction)
         self.solver = solver
         self.grasps: dict[int, Grasp] = {}  # by pad geom id; change through attach / detach
         self._holds()
