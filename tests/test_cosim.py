@@ -65,6 +65,57 @@ def test_planar_placement_maps_core_xy_to_world_xz() -> None:
     np.testing.assert_allclose(rotated.to_body(rotated.to_world(points)), points, atol=1e-15)
 
 
+def test_rotation_about_matches_scipy_rotation_vectors() -> None:
+    """rotation_about(axis, angle) is the exponential map of angle * axis / |axis|, as scipy's
+    Rotation.from_rotvec computes it (an independent implementation)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        axis, angle = rng.standard_normal(3), rng.uniform(-3.0, 3.0)
+        expected = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
+        np.testing.assert_allclose(rotation_about(axis, angle), expected, atol=1e-15)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_grasp_target_follows_the_finger_pose_predicted_from_its_velocity(dim: int) -> None:
+    """A grasped node's target h after the step start is where its finger-frame anchor q
+    goes if the finger keeps its velocity and angular velocity, p + v h + exp([w] h) R q,
+    taken to core coordinates, minus the node's rest position; the rotation from scipy's
+    Rotation.from_rotvec."""
+    from scipy.spatial.transform import Rotation
+
+    from softmj.coupling.grasp import FingerMotion, Grasp
+
+    rng = np.random.default_rng(3)
+    if dim == 2:
+        placement = Placement.planar(x=0.1, z=0.02, angle=0.3)
+        angular = np.array([0.0, 1.5, 0.0])  # about world y: the finger stays in the plane
+    else:
+        placement = Placement(
+            dim=3, position=np.array([0.1, -0.2, 0.3]), rotation=rotation_about([1, 1, 0], 0.4)
+        )
+        angular = np.array([0.5, -1.0, 2.0])
+    motion = FingerMotion(
+        t=0.2,
+        position=np.array([0.05, 0.0, 0.1]),
+        rotation=Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix(),
+        linear=np.array([0.2, 0.0, -0.1]),
+        angular=angular,
+    )
+    rest = 0.01 * rng.standard_normal((4, dim))
+    anchors = 0.01 * rng.standard_normal((4, 3))
+    if dim == 2:
+        anchors[:, 1] = 0.0  # anchors in the plane of the body
+    grasp = Grasp("g", geom=0, body=1, nodes=np.arange(4), anchors=anchors, motion=motion)
+    constraint = grasp.constraint(placement, rest, start=0.0)
+    h = 3e-3
+    rotation = Rotation.from_rotvec(angular * h).as_matrix() @ motion.rotation
+    world = motion.position + h * motion.linear + anchors @ rotation.T
+    expected = placement.to_body(world) - rest
+    np.testing.assert_allclose(constraint.target(0.2 + h, dim), expected.ravel(), atol=1e-15)
+
+
 # Action = reaction ----------------------------------------------------------------------------
 
 

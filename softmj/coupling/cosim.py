@@ -176,10 +176,10 @@ class CoSimulation:
     # Grasps ----------------------------------------------------------------------------------
 
     def _move_fingers(self, soft: SoftBody) -> None:
-        """Give each grasp of `soft` its finger's pose and velocity now."""
-        grasps = list(soft.grasps.values())
-        for grasp, motion in zip(grasps, self._motions([g.body for g in grasps]), strict=True):
-            grasp.motion.update(motion)
+        """Give each grasp of `soft` its finger's pose and velocity now (one compiled pass)."""
+        position, rotation, angular, linear = self.mujoco.body_motion(soft.fingers)
+        for i, grasp in enumerate(soft.grasps.values()):
+            grasp.motion.move(self.time, position[i], rotation[i], linear[i], angular[i])
 
     def _motions(self, bodies: Sequence[int]) -> list[FingerMotion]:
         """The poses and velocities of these finger bodies now (one compiled pass)."""

@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from softmj.core.constraints import Constraint, FunctionPath
-from softmj.coupling.placement import Placement, rotation_about
+from softmj.coupling.placement import Placement, rodrigues
 
 
 @dataclass
@@ -39,19 +39,17 @@ class FingerMotion:
     linear: np.ndarray = field(default_factory=lambda: np.zeros(3))
     angular: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def update(self, other: FingerMotion) -> None:
-        """Take the pose and velocity of `other` (the grasp's constraint path reads this)."""
-        self.t, self.position, self.rotation = other.t, other.position, other.rotation
-        self.linear, self.angular = other.linear, other.angular
-
-    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted world position (3,) and rotation (3, 3) at time t [s]."""
-        h = t - self.t
-        position = self.position + h * self.linear
-        rate = math.sqrt(float(self.angular @ self.angular))
-        if rate == 0.0:
-            return position, self.rotation
-        return position, rotation_about(self.angular, rate * h) @ self.rotation
+    def move(
+        self,
+        t: float,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        linear: np.ndarray,
+        angular: np.ndarray,
+    ) -> None:
+        """Take this pose and velocity at time t (the grasp's constraint path reads them)."""
+        self.t, self.position, self.rotation = t, position, rotation
+        self.linear, self.angular = linear, angular
 
 
 @dataclass
@@ -79,9 +77,17 @@ class Grasp:
         anchors = np.ascontiguousarray(self.anchors, dtype=float)
 
         def displacement(t: float) -> np.ndarray:
-            position, rotation = self.motion.pose(t)
+            m = self.motion
             return _anchored(
-                position, rotation, anchors, placement.frame, placement.position, rest_nodes
+                t - m.t,
+                m.position,
+                m.rotation,
+                m.linear,
+                m.angular,
+                anchors,
+                placement.frame,
+                placement.position,
+                rest_nodes,
             )
 
         return Constraint(
@@ -91,16 +97,24 @@ class Grasp:
 
 @numba.njit(cache=True)
 def _anchored(
+    h: float,
     position: np.ndarray,
     rotation: np.ndarray,
+    linear: np.ndarray,
+    angular: np.ndarray,
     anchors: np.ndarray,
     frame: np.ndarray,
     origin: np.ndarray,
     rest: np.ndarray,
 ) -> np.ndarray:
     """Core displacements (k, dim) that put rest points `rest` (k, dim) at the finger-frame
-    anchors (k, 3) of a finger at this pose: to_core(position + rotation q) - rest, with
-    to_core(X) = (X - origin) @ frame (Placement.to_body)."""
+    anchors (k, 3) of a finger h [s] after it had this pose and velocity (predicted:
+    position + h linear, exp([angular] h) rotation): to_core(position_h + rotation_h q) -
+    rest, with to_core(X) = (X - origin) @ frame (Placement.to_body)."""
+    position = position + h * linear
+    rate = math.sqrt(angular[0] ** 2 + angular[1] ** 2 + angular[2] ** 2)
+    if rate > 0.0:
+        rotation = rodrigues(angular / rate, rate * h) @ rotation
     k, dim = rest.shape
     out = np.empty((k, dim))
     world = np.empty(3)

@@ -14,8 +14,10 @@ so its core forces are total forces [N], not forces per unit thickness.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from softmj.errors import CouplingError
@@ -32,9 +34,22 @@ def rotation_about(axis: object, angle: float) -> np.ndarray:
     norm = np.linalg.norm(a)
     if a.shape != (3,) or not np.isfinite(norm) or norm == 0.0:
         raise CouplingError(f"rotation axis must be a non-zero 3-vector, got {axis!r}")
-    a = a / norm
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+    return rodrigues(a / norm, float(angle))
+
+
+@numba.njit(cache=True)
+def rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
+    """I + sin(angle) K + (1 - cos(angle)) K K, K the cross-product matrix of the unit
+    `axis` (3,): the rotation by `angle` [rad] about it (unchecked, for compiled callers)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s, c = math.sin(angle), 1.0 - math.cos(angle)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            square = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            out[i, j] = (1.0 if i == j else 0.0) + s * K[i, j] + c * square
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -164,13 +164,16 @@ class SoftBody:
     def _holds(self) -> None:
         """What the grasps fix until the next attach or detach, so steps do not rebuild it:
         held nodes with their pad geoms and finger bodies, shape (h,) each, in grasp order,
-        and the boundary nodes left free to touch."""
-        self.held, self.held_geoms, self.held_bodies = held_arrays(list(self.grasps.values()))
+        the finger body of each grasp, and the boundary nodes left free to touch."""
+        grasps = list(self.grasps.values())
+        self.held, self.held_geoms, self.held_bodies = held_arrays(grasps)
+        self.fingers = np.array([grasp.body for grasp in grasps], np.int64)
         self.free_boundary = (
             np.setdiff1d(self.boundary, self.held) if self.held.size else self.boundary
         )
-        for array in (self.held, self.held_geoms, self.held_bodies, self.free_boundary):
+        for array in (self.held, self.held_geoms, self.held_bodies, self.fingers):
             array.setflags(write=False)
+        self.free_boundary.setflags(write=False)  # the boundary itself when nothing is held
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
