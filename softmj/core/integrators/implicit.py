@@ -193,6 +193,63 @@ def _block(rows: np.ndarray, slots: np.ndarray, dofs: np.ndarray) -> np.ndarray:
     return W
 
 
+@numba.njit(cache=True)
+def _prescribed(
+    u: np.ndarray,
+    fixed: np.ndarray,
+    error_now: np.ndarray,
+    target: np.ndarray,
+    error_before: np.ndarray,
+    dt: float,
+    alpha: float,
+    w: np.ndarray,
+    rhs: np.ndarray,
+    free: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    data: np.ndarray,
+) -> np.ndarray:
+    """The discrete Baumgarte law on the prescribed DOFs, in one pass: w[fixed] = the mean
+    velocity that brings u_p to the target b(t1) (`target`) shifted by the errors now and
+    one step before, written in place; returns the free DOFs' right-hand side rhs[free] -
+    S_free_fixed w_fixed (S_free_fixed in CSR: indptr, indices, data)."""
+    scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
+    now, before = (2.0 / dt**2 + 2.0 * alpha / dt) / scale, (1.0 / dt**2) / scale
+    w_fixed = np.empty(fixed.size)
+    for i in range(fixed.size):
+        shifted = target[i] + now * error_now[i] - before * error_before[i]
+        w_fixed[i] = (shifted - u[fixed[i]]) / dt
+        w[fixed[i]] = w_fixed[i]
+    out = np.empty(free.size)
+    for r in range(free.size):
+        total = 0.0
+        for j in range(indptr[r], indptr[r + 1]):
+            total += data[j] * w_fixed[indices[j]]
+        out[r] = rhs[free[r]] - total
+    return out
+
+
+@numba.njit(cache=True)
+def _reactions(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    data: np.ndarray,
+    w: np.ndarray,
+    rhs: np.ndarray,
+    fixed: np.ndarray,
+    hth: float,
+) -> np.ndarray:
+    """The multipliers of the prescribed DOFs, (S_fixed_rows w - rhs[fixed]) / hth, with
+    S_fixed_rows in CSR (indptr, indices, data)."""
+    out = np.empty(fixed.size)
+    for r in range(fixed.size):
+        total = 0.0
+        for j in range(indptr[r], indptr[r + 1]):
+            total += data[j] * w[indices[j]]
+        out[r] = (total - rhs[fixed[r]]) / hth
+    return out
+
+
 @dataclass
 class _Responses:
     """Response rows of one factorization, stored one after the other, with a DOF -> row map
@@ -336,26 +393,30 @@ class Implicit:
         w = np.empty(body.n_dofs)
         errors: dict[str, np.ndarray] = {}
         if fac.fixed.size:
-            alpha = problem.alpha
             error_now = state.u[fac.fixed] - active.targets(t0, dim)
-            error_before = np.concatenate(
-                [
-                    state.constraint_errors.get(name, error_now[s])
-                    for name, s in zip(active.names, active.slices, strict=True)
+            before = [state.constraint_errors.get(name) for name in active.names]
+            if any(error is None for error in before):  # new constraints: no history yet
+                before = [
+                    error_now[s] if error is None else error
+                    for error, s in zip(before, active.slices, strict=True)
                 ]
+            error_before = np.concatenate(before) if len(before) > 1 else before[0]
+            rhs_free = _prescribed(
+                state.u,
+                fac.fixed,
+                error_now,
+                active.targets(t1, dim),
+                error_before,
+                dt,
+                problem.alpha,
+                w,
+                rhs,
+                fac.free,
+                fac.S_free_fixed.indptr,
+                fac.S_free_fixed.indices,
+                fac.S_free_fixed.data,
             )
-            scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
-            shifted = (
-                active.targets(t1, dim)
-                + (2.0 / dt**2 + 2.0 * alpha / dt) / scale * error_now
-                - (1.0 / dt**2) / scale * error_before
-            )
-            w_fixed = (shifted - state.u[fac.fixed]) / dt
-            w[fac.fixed] = w_fixed
             errors = active.split(error_now)
-            rhs_free = rhs[fac.free]
-            if w_fixed.any():
-                rhs_free -= fac.S_free_fixed @ w_fixed
             w[fac.free] = fac.factor.solve(rhs_free)
         else:
             w[:] = fac.factor.solve(rhs)
@@ -378,7 +439,8 @@ class Implicit:
                 )
             fac.add_response(w, contact_force, hth)
         if fac.fixed.size:
-            reactions = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
+            rows = fac.S_fixed_rows
+            reactions = _reactions(rows.indptr, rows.indices, rows.data, w, rhs, fac.fixed, hth)
             if contact_force is not None:
                 reactions -= contact_force[fac.fixed]
         else:
