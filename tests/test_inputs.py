@@ -250,9 +250,10 @@ def test_non_finite_path_table(bad):
     )
 
 
-def test_non_finite_path_function_stops_the_step():
+@pytest.mark.parametrize("bad", [NAN, INF, -INF])
+def test_non_finite_path_function_stops_the_step(bad):
     s = supported()
-    s.prescribe("drive", [8], lambda t: [NAN, 0.0])
+    s.prescribe("drive", [8], lambda t: [0.0, bad])
     refuses(s.step, ConstraintError, "non-finite", "t=0")
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from softmj.core.validate import finite_array
+from softmj.core.validate import finite_array, largest_magnitude
 from softmj.errors import ConstraintError
 
 #: Relative step for differentiating callable paths by central differences.
@@ -85,8 +85,7 @@ class FunctionPath:
 
     def position(self, t: float) -> np.ndarray:
         value = np.asarray(self.function(t), dtype=float)
-        # the sum is finite when every entry is (the full check runs only when it is not)
-        if not math.isfinite(value.sum()) and not np.all(np.isfinite(value)):
+        if not math.isfinite(largest_magnitude(value)):
             raise ConstraintError(f"path function returned a non-finite value at t={t}: {value}")
         return value
 
