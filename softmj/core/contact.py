@@ -240,18 +240,37 @@ def solve_contacts(
     constraint reaction carries their load.
     """
     c = contacts.size
+    cap = _push_out_cap(max_push_out_speed)
+    warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
+    if memo is None or memo[1].size < c * dim:
+        memo = factor_memo(c * dim)
+    options = (cap, rtol, max_iterations, newton_every, memo)
+    return _solved(context, contacts, dim, warm, warm_start is not None, options)
+
+
+def _push_out_cap(max_push_out_speed: float | None) -> float:
+    """The largest speed [m/s] at which a penetration is removed (inf for None)."""
+    if max_push_out_speed is None:
+        return math.inf
+    return positive(max_push_out_speed, "max_push_out_speed", CouplingError)
+
+
+def _solved(
+    context: StepContext,
+    contacts: ContactSet,
+    dim: int,
+    warm: np.ndarray,
+    newton_first: bool,
+    options: tuple,
+) -> ContactResult:
+    """`solve_contacts` on checked arguments: warm (c, dim) floats and the options (cap on
+    the push-out speed [m/s], rtol, max_iterations, newton_every, a memo of room c dim)."""
+    c = contacts.size
     if c and contacts.dim != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
+    cap, rtol, max_iterations, newton_every, memo = options
     if c:
-        cap = (
-            math.inf
-            if max_push_out_speed is None
-            else positive(max_push_out_speed, "max_push_out_speed", CouplingError)
-        )
         dofs = contact_dofs(contacts.nodes, dim)
-        warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
-        if memo is None or memo[1].size < dofs.size:
-            memo = factor_memo(dofs.size)
         forces, force, sweeps, newton, residual = solve_step(
             context.delassus(dofs),
             contacts.normal,
@@ -267,7 +286,7 @@ def solve_contacts(
             rtol,
             max_iterations,
             newton_every,
-            warm_start is not None,
+            newton_first,
             memo,
         )
     else:
@@ -302,6 +321,7 @@ class ContactSolver:
         self.rtol = positive(rtol, "rtol", CouplingError)
         self.max_iterations = int(max_iterations)
         self.max_push_out_speed = max_push_out_speed
+        self._cap = _push_out_cap(max_push_out_speed)
         self.reset()
 
     @property
@@ -318,16 +338,8 @@ class ContactSolver:
         )
         if self._memo[1].size < contacts.size * dim:  # room to spare: contact sets vary
             self._memo = factor_memo(2 * contacts.size * dim)
-        result = solve_contacts(
-            context,
-            contacts,
-            dim,
-            warm_start=warm,
-            rtol=self.rtol,
-            max_iterations=self.max_iterations,
-            max_push_out_speed=self.max_push_out_speed,
-            memo=self._memo,
-        )
+        options = (self._cap, self.rtol, self.max_iterations, DEFAULT_NEWTON_EVERY, self._memo)
+        result = _solved(context, contacts, dim, warm, True, options)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
