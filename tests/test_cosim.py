@@ -603,6 +603,46 @@ def test_held_indentation_of_a_standard_linear_solid_relaxes_like_its_modulus() 
 # Grasp events and energy ---------------------------------------------------------------------
 
 
+def test_a_held_push_solves_its_persistent_contacts_in_one_newton_step() -> None:
+    """While the finger holds the three-element block of examples/push_2d.py pressed, the
+    block creeps under it: some contacts slide (on the table and under the finger), some
+    stick, a few are separated, and the set and its statuses persist from step to step.
+    Each solve then takes one Newton step, on the statuses the step before ended with (the
+    augmented test alone flips the contacts at the edge of their cones and takes a second),
+    and gives the forces of a cold solve of the same step (PGS from zero with Newton
+    polish, to rtol 1e-10)."""
+    from softmj.core.contact import ContactSolver, solve_contacts
+
+    cosim = push_2d.build("three_element", 1e-3)
+    soft = cosim.soft("block")
+    soft.solver = ContactSolver()  # the default rtol 1e-10 (the example asks for 1e-6)
+    solves = []
+    solve = soft.solver.solve
+
+    def recorded(context, contacts, dim):
+        result = solve(context, contacts, dim)
+        solves.append((context, result))
+        return result
+
+    soft.solver.solve = recorded
+    settle, press = push_2d.scenario(5e-3, sum(push_2d.PHASES))[:2]
+    ScenarioRunner(cosim, [settle, press, Phase(0.3, name="hold")]).run()
+    held = solves[-100:]
+    statuses = []
+    for _, result in held:
+        normal, (nx, ny) = result.normal_force, result.contacts.normal.T
+        tangential = np.abs(result.forces[:, 0] * ny - result.forces[:, 1] * nx)
+        sliding = (normal > 0) & (tangential >= 0.5 * normal * (1 - 1e-9))  # mu = 0.5
+        statuses.append((int((normal > 0).sum()), int(sliding.sum())))
+    assert all(on > sliding > 0 for on, sliding in statuses)  # sliding and sticking contacts
+    assert [result.newton_iterations for _, result in held] == [1] * 100
+    assert all(result.iterations == 0 and result.converged for _, result in held)
+    context, result = held[-1]
+    cold = solve_contacts(context, result.contacts, 2)
+    scale = np.abs(cold.forces).max()
+    np.testing.assert_allclose(result.forces, cold.forces, atol=1e-9 * scale)
+
+
 def test_threshold_grasp_fires_on_force_and_release_frees_the_nodes() -> None:
     """A grasp armed with a 2 N threshold attaches the pads' nodes at the first step after
     each pad pushes with at least 2 N; release removes the constraints."""

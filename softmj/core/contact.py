@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from softmj.core.delassus import contact_dofs, factor_memo, solve_step
+from softmj.core.delassus import UNKNOWN, contact_dofs, factor_memo, solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
@@ -245,7 +245,8 @@ def solve_contacts(
     if memo is None or memo[1].size < c * dim:
         memo = factor_memo(c * dim)
     options = (cap, rtol, max_iterations, newton_every, memo)
-    return _solved(context, contacts, dim, warm, warm_start is not None, options)
+    unknown = np.full(c, UNKNOWN, np.int64)
+    return _solved(context, contacts, dim, warm, warm_start is not None, unknown, options)
 
 
 def _push_out_cap(max_push_out_speed: float | None) -> float:
@@ -261,10 +262,13 @@ def _solved(
     dim: int,
     warm: np.ndarray,
     newton_first: bool,
+    statuses: np.ndarray,
     options: tuple,
 ) -> ContactResult:
-    """`solve_contacts` on checked arguments: warm (c, dim) floats and the options (cap on
-    the push-out speed [m/s], rtol, max_iterations, newton_every, a memo of room c dim)."""
+    """`solve_contacts` on checked arguments: warm (c, dim) floats, the contacts' statuses
+    in the last solve (c,) (softmj.core.delassus.UNKNOWN if not known; overwritten with the
+    new ones) and the options (cap on the push-out speed [m/s], rtol, max_iterations,
+    newton_every, a memo of room c dim)."""
     c = contacts.size
     if c and contacts.dim != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
@@ -288,6 +292,7 @@ def _solved(
             newton_every,
             newton_first,
             memo,
+            statuses,
         )
     else:
         forces, force = np.zeros((0, dim)), np.zeros(context.w_free.size)
@@ -310,7 +315,9 @@ class ContactSolver:
     """`solve_contacts` with a warm start: the last forces of nodes still touching the same
     obstacle seed the next step (a node that leaves contact is forgotten, so it gets zero),
     so a persistent contact set is solved by one or two active-set Newton steps, on the
-    Newton factor kept from the last step while the contacts and their statuses stay."""
+    Newton factor kept from the last step while the contacts and their statuses stay. The
+    first Newton step of a contact set that persists takes the statuses the last step ended
+    with, so an unchanged set is solved in one step."""
 
     def __init__(
         self,
@@ -336,10 +343,12 @@ class ContactSolver:
         keys, warm = _warm_start(
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
+        if warm is not self._forces or self._statuses.size != contacts.size:
+            self._statuses = np.full(contacts.size, UNKNOWN, np.int64)  # other contacts
         if self._memo[1].size < contacts.size * dim:  # room to spare: contact sets vary
             self._memo = factor_memo(2 * contacts.size * dim)
         options = (self._cap, self.rtol, self.max_iterations, DEFAULT_NEWTON_EVERY, self._memo)
-        result = _solved(context, contacts, dim, warm, True, options)
+        result = _solved(context, contacts, dim, warm, True, self._statuses, options)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
@@ -350,6 +359,7 @@ class ContactSolver:
         self._keys_last = self._nodes = self._obstacles = np.zeros(0, np.int64)
         self._forces = np.zeros((0, 0))
         self._memo = factor_memo(0)
+        self._statuses = np.zeros(0, np.int64)
 
 
 @numba.njit(cache=True)

@@ -62,6 +62,9 @@ _dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
 _DOUBLE, _LOWER = ord("d"), ord("L")
 #: Kinds of factor a memo holds (`factor_memo`).
 _NO_FACTOR, _CHOLESKY, _LU = 0, 1, 2
+#: A contact's status in a Newton step (`_status`); UNKNOWN asks for the augmented test.
+UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
+_NO_STATUSES = np.zeros(0, np.int64)
 #: Columns of the per-contact PGS constants (`_sweep_constants`).
 _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
 
@@ -241,6 +244,7 @@ class Delassus:
             np.ascontiguousarray(p, dtype=np.float64),
             np.ascontiguousarray(y, dtype=np.float64),
             self.memo,
+            _NO_STATUSES,
         )
         if not solved:
             raise np.linalg.LinAlgError("singular Newton matrix")
@@ -270,6 +274,7 @@ def newton(
         float(residual),
         float(tol),
         local.memo,
+        _NO_STATUSES,
     )
 
 
@@ -288,7 +293,7 @@ def solve(
     With `newton_first` the first Newton step is taken without testing the start (a warm
     start is rarely converged already, and the step from a converged start returns it).
     """
-    return _solve(
+    p, _, sweeps, newton_steps, residual = _solve(
         local.Wl,
         local.y0,
         local.rate,
@@ -303,7 +308,9 @@ def solve(
         int(newton_every),
         bool(newton_first),
         local.memo,
+        _NO_STATUSES,
     )
+    return p, sweeps, newton_steps, residual
 
 
 @numba.njit(cache=True)
@@ -587,6 +594,31 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
 
 
 @numba.njit(cache=True)
+def _status(
+    p: np.ndarray,
+    y: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    i: int,
+) -> int:
+    """Contact i's status at forces p and velocities y, by the augmented forces
+    zn = p_n - (y_n + rate)/wnn and zt = p_t - y_t/alpha: SEPARATED if zn <= 0, else
+    STICKING if |zt| <= mu zn, SLIDING otherwise (along zt/|zt|)."""
+    zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
+    if not zn > 0.0:
+        return SEPARATED
+    radius = mu[i] * zn
+    t0 = p[i, 1] - y[i, 1] / alpha[i]
+    if p.shape[1] == 2:
+        norm = abs(t0)
+    else:
+        norm = math.hypot(t0, p[i, 2] - y[i, 2] / alpha[i])
+    return SLIDING if radius <= 0.0 or norm > radius else STICKING
+
+
+@numba.njit(cache=True)
 def _newton_step(
     Wl: np.ndarray,
     rate: np.ndarray,
@@ -597,15 +629,18 @@ def _newton_step(
     p: np.ndarray,
     y: np.ndarray,
     memo,
+    given: np.ndarray,
 ) -> tuple[np.ndarray, bool]:
     """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
 
-    Statuses from the augmented forces zn = p_n - (y_n + rate)/wnn, zt = p_t - y_t/alpha:
-    separated if zn <= 0 (p = 0), else sticking if |zt| <= mu zn (y_n + rate = 0, y_t = 0)
-    or sliding along zt/|zt| (y_n + rate = 0, p_t = mu zn zt/|zt|, linearized). Separated
-    contacts drop out; one dense solve on the others gives the new forces (`_memo_solve`, on
-    the factor kept in `memo` when it was made for the same statuses). Returns them and False
-    (with zero forces) if the solve met a singular matrix.
+    Statuses from the augmented forces (`_status`), or the `given` ones (c,) when they are
+    all known (the statuses a persistent contact set ended the last step with: a warm start
+    whose augmented test flips a contact at the edge of its cone would cost a second step).
+    Separated contacts drop out (p = 0); sticking ones keep y_n + rate = 0 and y_t = 0,
+    sliding ones y_n + rate = 0 and p_t = mu zn zt/|zt| (linearized). One dense solve on
+    the contacts not separated gives the new forces (`_memo_solve`, on the factor kept in
+    `memo` when it was made for the same statuses). Returns them and False (with zero
+    forces) if the solve met a singular matrix.
     """
     c, d = p.shape
     k = c * d
@@ -617,19 +652,19 @@ def _newton_step(
     n_on = 0
     off_forces = False  # a separated contact with a nonzero force
     sliding = False  # a contact not separated slides
+    known = given.size == c and (given >= SEPARATED).all()
     for i in range(c):
-        zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
-        if not zn > 0.0:
+        status = given[i] if known else _status(p, y, rate, mu, wnn, alpha, i)
+        if status == SEPARATED:
             for a in range(d):
                 off_forces = off_forces or p[i, a] != 0.0
             continue
         on[n_on] = i
         n_on += 1
-        radius[i] = mu[i] * zn
+        radius[i] = mu[i] * (p[i, 0] - (y[i, 0] + rate[i]) / wnn[i])
         for a in range(d - 1):
             zt[i, a] = p[i, a + 1] - y[i, a + 1] / alpha[i]
-        norm = abs(zt[i, 0]) if d == 2 else math.hypot(zt[i, 0], zt[i, 1])
-        slide[i] = radius[i] <= 0.0 or norm > radius[i]
+        slide[i] = status == SLIDING
         sliding = sliding or slide[i]
     if n_on == 0:
         return new, True
@@ -696,13 +731,17 @@ def _newton(
     residual: float,
     tol: float,
     memo,
+    given: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """`newton` on the problem's arrays."""
+    """`newton` on the problem's arrays; the first step takes the `given` statuses when
+    they are all known (`_newton_step`)."""
     best_p, best_y, best = p, y, residual
     residuals = np.empty(p.shape[0])
     steps = 0
+    unknown = np.empty(0, np.int64)
     for _ in range(NEWTON_STEPS):
-        p, solved = _newton_step(Wl, rate, mu, wnn, alpha, redundant, p, y, memo)
+        statuses = given if steps == 0 else unknown
+        p, solved = _newton_step(Wl, rate, mu, wnn, alpha, redundant, p, y, memo, statuses)
         if not solved:
             break
         steps += 1
@@ -878,8 +917,10 @@ def _solve(
     newton_every: int,
     newton_first: bool,
     memo,
-) -> tuple[np.ndarray, int, int, float]:
-    """`solve` on the problem's arrays."""
+    given: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, int, int, float]:
+    """`solve` on the problem's arrays (the first Newton step on the `given` statuses when
+    all are known); returns the forces p and their velocities y too."""
     c, d = p.shape
     y = _velocity(Wl, y0, p)
     scale = 0.0
@@ -889,11 +930,12 @@ def _solve(
             scale = max(scale, abs(y0[i, a]), abs(y[i, a]))
     tol = rtol * scale
     residuals = np.empty(c)
+    unknown = np.empty(0, np.int64)
     sweeps = newton_steps = 0
     residual = math.inf
     if newton_first:
         p, y, residual, newton_steps = _newton(
-            Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol, memo
+            Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol, memo, given
         )
     if not newton_first or residual == math.inf:
         residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
@@ -906,12 +948,12 @@ def _solve(
         residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
         if residual > tol and sweeps % newton_every == 0:
             trial, trial_y, trial_residual, steps = _newton(
-                Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol, memo
+                Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol, memo, unknown
             )
             newton_steps += steps
             if trial_residual < residual:
                 p[:], y, residual = trial, trial_y, trial_residual
-    return p, sweeps, newton_steps, residual / scale if scale > 0.0 else 0.0
+    return p, y, sweeps, newton_steps, residual / scale if scale > 0.0 else 0.0
 
 
 @numba.njit(cache=True)
@@ -942,6 +984,7 @@ def solve_step(
     newton_every: int,
     newton_first: bool,
     memo,
+    statuses: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """One step's contacts from body-frame data, in one compiled call.
 
@@ -950,11 +993,13 @@ def solve_step(
     (c, d) the obstacles' surface velocities [m/s], gap (c,) the gaps [m] (removed within dt
     [s], at most at max_push_out [m/s]), mu (c,) the friction, nodes (c,) the contacts' nodes
     (several contacts on a node make Wl singular), warm (c, d) the warm start (body frame,
-    [N]) and memo a `factor_memo` of at least c d unknowns (the Newton factor, kept for the
-    next solve of the same contacts). In the frames of the normals (`contact_frames`), the
-    contacts not on held DOFs (`local_problem`) are solved by `solve`; returns the forces on
-    the body (c, d) in the body frame (zero on held DOFs), the nodal force (n,), the PGS
-    sweeps, the Newton steps and the relative residual.
+    [N]), memo a `factor_memo` of at least c d unknowns (the Newton factor, kept for the
+    next solve of the same contacts) and statuses (c,) each contact's status in the last
+    solve of the same contacts (UNKNOWN if not known), overwritten with their statuses at the
+    solution. In the frames of the normals (`contact_frames`), the contacts not on held DOFs
+    (`local_problem`) are solved by `solve`, its first Newton step on the statuses given;
+    returns the forces on the body (c, d) in the body frame (zero on held DOFs), the nodal
+    force (n,), the PGS sweeps, the Newton steps and the relative residual.
     """
     c, d = normal.shape
     relative = np.empty((c, d))
@@ -967,6 +1012,8 @@ def solve_step(
     Wl, y0, live = local_problem(W, frames, relative)
     forces = np.zeros((c, d))
     force = np.zeros(w_free.size)
+    given = statuses[live]
+    statuses[:] = SEPARATED  # contacts on held DOFs carry no force
     if live.size == 0:
         return forces, force, 0, 0, 0.0
     if live.size < c:
@@ -979,7 +1026,7 @@ def solve_step(
         rate, mu, nodes, warm = rate[live], mu[live], nodes[live], warm[live]
     wnn, alpha, floor = _compliances(Wl, d)
     start = _in_frames(frames, warm)
-    p, sweeps, newton_steps, residual = _solve(
+    p, y, sweeps, newton_steps, residual = _solve(
         Wl,
         y0,
         rate,
@@ -994,7 +1041,10 @@ def solve_step(
         newton_every,
         newton_first,
         memo,
+        given,
     )
+    for q in range(live.size):
+        statuses[live[q]] = _status(p, y, rate, mu, wnn, alpha, q)
     forces[live] = _from_frames(frames, p)
     for i in range(c):
         for a in range(d):
