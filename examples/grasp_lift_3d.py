@@ -46,6 +46,7 @@ MATERIALS = {
     "elastic": lambda: Elastic(E, NU),
 }
 PADS = ("pad_left", "pad_right")
+SQUEEZE, LIFT = 4e-3, 0.05  # [m], the default squeeze (in total) and lift
 #: Phase durations [s] with the default 2 s hold: settle, descend, squeeze, lift, hold, put
 #: down, release, rest.
 PHASES = (0.1, 0.4, 0.4, 0.5, 2.0, 0.5, 0.3, 0.3)
@@ -93,8 +94,8 @@ def run(
     material: str = "three_element",
     hold: float = 2.0,
     dt: float = 1e-3,
-    squeeze: float = 4e-3,
-    lift: float = 0.05,
+    squeeze: float = SQUEEZE,
+    lift: float = LIFT,
     scale: float = 1.0,
     nodes: int = NODES,
 ) -> dict:
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--material", default="three_element", choices=sorted(MATERIALS))
     parser.add_argument("--hold", type=float, default=2.0, help="hold time [s]")
     parser.add_argument("--dt", type=float, default=1e-3, help="coupling step [s]")
-    parser.add_argument("--squeeze", type=float, default=4e-3, help="total squeeze [m]")
+    parser.add_argument("--squeeze", type=float, default=SQUEEZE, help="total squeeze [m]")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     args = parser.parse_args(argv)
     result = run(args.material, args.hold, args.dt, args.squeeze)

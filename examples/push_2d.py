@@ -41,6 +41,7 @@ MODEL = Path(__file__).resolve().parents[1] / "models" / "pusher_planar.xml"
 WIDTH, HEIGHT, THICKNESS = 0.06, 0.03, 0.02  # [m]
 E, NU, DENSITY = 7e4, 0.45, 1100.0  # [Pa], [-], [kg/m^3]
 FINGER_RADIUS = 0.008  # [m], the disc of pusher_planar.xml
+DEPTH = 5e-3  # [m], how far the finger presses into the top by default
 #: Materials by name: dough-like constants (relaxation/flow time c2 / E ~ 1.4 s).
 MATERIALS = {
     "three_element": lambda: ThreeElement(E, 5.0, 1e5, NU),
@@ -102,7 +103,7 @@ def run(
     material: str = "three_element",
     duration: float = sum(PHASES),
     dt: float = 1e-3,
-    depth: float = 5e-3,
+    depth: float = DEPTH,
     nodes: tuple[int, int] = (25, 13),
     friction: float | None = None,
 ) -> dict:
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--material", default="three_element", choices=sorted(MATERIALS))
     parser.add_argument("--duration", type=float, default=sum(PHASES), help="total time [s]")
     parser.add_argument("--dt", type=float, default=1e-3, help="coupling step [s]")
-    parser.add_argument("--depth", type=float, default=5e-3, help="push depth [m]")
+    parser.add_argument("--depth", type=float, default=DEPTH, help="push depth [m]")
     parser.add_argument("--friction", type=float, default=None, help="block friction")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     args = parser.parse_args(argv)

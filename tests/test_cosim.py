@@ -625,7 +625,7 @@ def test_a_held_push_solves_its_persistent_contacts_in_one_newton_step() -> None
         return result
 
     soft.solver.solve = recorded
-    settle, press = push_2d.scenario(5e-3, sum(push_2d.PHASES))[:2]
+    settle, press = push_2d.scenario(push_2d.DEPTH, sum(push_2d.PHASES))[:2]
     ScenarioRunner(cosim, [settle, press, Phase(0.3, name="hold")]).run()
     held = solves[-100:]
     statuses = []

@@ -7,8 +7,10 @@ the ratios are fair on a noisy machine:
    through their own `run`): the per-step split of `CoSimulation.timings` (MuJoCo step,
    contact detection, soft solve with the contacts, exchange), the coupling step over the
    bare soft step of the same body (the same Body stepped alone, gravity on, no contact),
-   and the grasp-lift's real-time factor (simulated time / wall time of the whole run);
-   without --quick also the push on two finer meshes, to show how the ratio goes with size.
+   also with the same scenario played alone (no measurements between the steps, as the bare
+   step is timed), and the grasp-lift's real-time factor (simulated time / wall time of the
+   whole run); without --quick also the push on two finer meshes, to show how the ratio
+   goes with size.
 2. MuJoCo's own flex beside softmj: the same elastic tet mesh (a block with its base
    pinned) pushed by models/pusher.xml's finger along the same servo targets at the same
    dt, MuJoCo as a raw ``<flex dim="3">`` (built by `softmj.bench.flex.flex_xml`, contacts
@@ -43,7 +45,7 @@ from softmj.core.body import Body
 from softmj.core.meshgen import box
 from softmj.core.rheology import Elastic, KelvinVoigt
 from softmj.core.simulation import Simulation
-from softmj.coupling import CoSimulation, SoftBodySpec
+from softmj.coupling import CoSimulation, Phase, ScenarioRunner, SoftBodySpec
 from softmj.errors import DivergenceError, SoftMJError
 from softmj.resources import model_path
 
@@ -93,18 +95,37 @@ def bare_step_seconds(cosim: CoSimulation, body: str, steps: int = 300) -> float
     return seconds_per_call(sim.step, steps)
 
 
-def example_cases(quick: bool) -> dict[str, tuple[Callable[[], dict], Callable[[], float]]]:
-    """Per example: a run returning the example's result, and the bare step of its body."""
+def scenario_alone_ms(cosim: CoSimulation, phases: list[Phase]) -> float:
+    """ms per coupling step of a scenario played with nothing else between the steps (the
+    examples measure their results every step, which cools the caches of the next)."""
+    ScenarioRunner(cosim, phases).run()
+    return cosim.timings.per_step_ms()["total"]
+
+
+#: Per example: its run (returning the example's result), the same scenario alone
+#: (`scenario_alone_ms`) and the bare step of its body [s].
+Case = tuple[Callable[[], dict], Callable[[], float], Callable[[], float]]
+
+
+def example_cases(quick: bool) -> dict[str, Case]:
+    """The examples' cases (`Case`), and without --quick the push on finer meshes."""
     push, grasp = example("push_2d"), example("grasp_lift_3d")
     push_duration = 0.5 if quick else 1.5
     grasp_hold, grasp_scale = (0.3, 0.4) if quick else (2.0, 1.0)
     cases = {
         "push_2d": (
             lambda: push.run(duration=push_duration),
+            lambda: scenario_alone_ms(
+                push.build("three_element", DT), push.scenario(push.DEPTH, push_duration)
+            ),
             lambda: bare_step_seconds(push.build("three_element", DT), "block"),
         ),
         "grasp_lift_3d": (
             lambda: grasp.run(hold=grasp_hold, scale=grasp_scale),
+            lambda: scenario_alone_ms(
+                grasp.build("three_element", DT),
+                grasp.scenario(grasp.SQUEEZE, grasp.LIFT, grasp_hold, grasp_scale),
+            ),
             lambda: bare_step_seconds(grasp.build("three_element", DT), "cube"),
         ),
     }
@@ -113,6 +134,10 @@ def example_cases(quick: bool) -> dict[str, tuple[Callable[[], dict], Callable[[
     for nodes in () if quick else FINER_PUSH_NODES:
         cases[f"push_2d {nodes[0]}x{nodes[1]}"] = (
             lambda nodes=nodes: push.run(duration=FINER_PUSH_DURATION, nodes=nodes),
+            lambda nodes=nodes: scenario_alone_ms(
+                push.build("three_element", DT, nodes),
+                push.scenario(push.DEPTH, FINER_PUSH_DURATION),
+            ),
             lambda nodes=nodes: bare_step_seconds(
                 push.build("three_element", DT, nodes), "block", steps=100
             ),
@@ -128,15 +153,16 @@ def example_table(quick: bool, rounds: int) -> dict:
     example("push_2d").run(duration=0.05)
     example("grasp_lift_3d").run(hold=0.05, scale=0.2)
     best: dict[str, dict] = {}
-    bare = dict.fromkeys(cases, math.inf)
+    bare, alone = dict.fromkeys(cases, math.inf), dict.fromkeys(cases, math.inf)
     for _ in range(rounds):
-        for name, (run, bare_step) in cases.items():
+        for name, (run, scenario_alone, bare_step) in cases.items():
             result = run()
             if (
                 name not in best
                 or result["ms_per_step"]["total"] < best[name]["ms_per_step"]["total"]
             ):
                 best[name] = result
+            alone[name] = min(alone[name], scenario_alone())
             bare[name] = min(bare[name], bare_step())
     table = {}
     for name, result in best.items():
@@ -148,7 +174,8 @@ def example_table(quick: bool, rounds: int) -> dict:
             "ms_per_step": split,
             "bare_ms_per_step": bare_ms,
             "coupling_ratio": split["total"] / bare_ms,
-            "soft_side_ratio": (split["total"] - split["mujoco"]) / bare_ms,
+            "alone_ms_per_step": alone[name],
+            "alone_ratio": alone[name] / bare_ms,
             "wall_ms_per_step": wall_ms,
             "real_time_factor": DT * result["steps"] / result["wall_s"],
             "max_action_reaction_rel": result["max_action_reaction_rel"],
@@ -363,6 +390,7 @@ def run(quick: bool = False) -> dict:
         "rounds": rounds,
         "examples": examples,
         "coupling_ratio": {name: row["coupling_ratio"] for name, row in examples.items()},
+        "alone_ratio": {name: row["alone_ratio"] for name, row in examples.items()},
         "grasp_lift_real_time_factor": examples["grasp_lift_3d"]["real_time_factor"],
         "grasp_lift_faster_than_real_time": examples["grasp_lift_3d"]["faster_than_real_time"],
         "flex_push": flex_push_comparison(quick, rounds),
@@ -375,19 +403,23 @@ def report(result: dict) -> str:
         f"Coupling step cost at dt = {result['dt'] * 1e3:g} ms (best of {result['rounds']} "
         "interleaved rounds; ms per step)",
         f"  {'example':<18}{'mujoco':>8}{'detect':>8}{'solve':>8}{'exchange':>9}{'total':>8}"
-        f"{'bare':>8}{'total/bare':>11}{'soft/bare':>10}{'wall':>8}{'x real time':>12}",
+        f"{'bare':>8}{'total/bare':>11}{'alone':>8}{'alone/bare':>11}{'wall':>8}"
+        f"{'x real time':>12}",
     ]
     for name, row in result["examples"].items():
         s = row["ms_per_step"]
         lines.append(
             f"  {name:<18}{s['mujoco']:>8.3f}{s['detect']:>8.3f}{s['solve']:>8.3f}"
             f"{s['exchange']:>9.3f}{s['total']:>8.3f}{row['bare_ms_per_step']:>8.3f}"
-            f"{row['coupling_ratio']:>11.1f}{row['soft_side_ratio']:>10.1f}"
-            f"{row['wall_ms_per_step']:>8.3f}{row['real_time_factor']:>12.2f}"
+            f"{row['coupling_ratio']:>11.1f}{row['alone_ms_per_step']:>8.3f}"
+            f"{row['alone_ratio']:>11.1f}{row['wall_ms_per_step']:>8.3f}"
+            f"{row['real_time_factor']:>12.2f}"
         )
     lines += [
-        "  (solve = the soft step with its contact solve; soft/bare leaves MuJoCo's step out;",
-        "   wall = the whole example per step, scenario and measurements included)",
+        "  (solve = the soft step with its contact solve; total = in the example, which",
+        "   measures its results between steps; alone = the same scenario with nothing",
+        "   between the steps, as the bare step is timed; wall = the whole example per step,",
+        "   scenario and measurements included)",
         f"  grasp_lift_3d faster than real time: {result['grasp_lift_faster_than_real_time']}",
         "",
     ]
