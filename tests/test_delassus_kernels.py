@@ -42,6 +42,21 @@ def random_problem(
     return Delassus(Wl, y0, rate, mu, twice > 0)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_local_delassus_is_the_operator_in_the_contact_frames(d: int) -> None:
+    """Wl = T W T^T with T block-diagonal, block i the frame of contact i (rows n, t...),
+    formed here as a dense matrix product (numpy), an independent computation."""
+    rng = np.random.default_rng(d)
+    c = 7
+    B = rng.standard_normal((c * d, c * d))
+    W = B @ B.T
+    frames = random_frames(rng, c, d)
+    T = np.zeros((c * d, c * d))
+    for i in range(c):
+        T[i * d : (i + 1) * d, i * d : (i + 1) * d] = frames[i]
+    np.testing.assert_allclose(local_delassus(W, frames), T @ W @ T.T, rtol=1e-13, atol=1e-13)
+
+
 def check_solution(local: Delassus, p: np.ndarray, tol: float) -> None:
     """Signorini and Coulomb at forces p, to tol [m/s] in velocity."""
     y = local.velocity(p)
