@@ -112,6 +112,7 @@ def _anchored(
     position + h linear, exp([angular] h) rotation): to_core(position_h + rotation_h q) -
     rest, with to_core(X) = (X - origin) @ frame (Placement.to_body)."""
     position = position + h * linear
+    rotation = np.ascontiguousarray(rotation)  # one array type for both branches
     rate = math.sqrt(angular[0] ** 2 + angular[1] ** 2 + angular[2] ** 2)
     if rate > 0.0:
         rotation = rodrigues(angular / rate, rate * h) @ rotation

@@ -171,9 +171,14 @@ class SoftBody:
         self.free_boundary = (
             np.setdiff1d(self.boundary, self.held) if self.held.size else self.boundary
         )
-        for array in (self.held, self.held_geoms, self.held_bodies, self.fingers):
+        for array in (
+            self.held,
+            self.held_geoms,
+            self.held_bodies,
+            self.fingers,
+            self.free_boundary,
+        ):
             array.setflags(write=False)
-        self.free_boundary.setflags(write=False)  # the boundary itself when nothing is held
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
