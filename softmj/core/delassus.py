@@ -11,7 +11,11 @@ y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
   direction), each status makes its equations linear, and one dense solve on the contacts
   not separated gives the next forces (Cholesky when none slides: the matrix is then a
   principal block of the symmetric positive definite Wl; LU otherwise); from a warm start
-  with the right statuses one step is exact (in 2D, or when nothing slides in 3D).
+  with the right statuses one step is exact (in 2D, or when nothing slides in 3D). A
+  solve of a persistent contact set starts from the statuses the last one ended with, and
+  the factor of the last Newton matrix is kept (`factor_memo`): a matrix for the same
+  contacts and statuses, which moves only with the contact frames, is solved on it by
+  iterative refinement instead of being factored again.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -22,12 +26,12 @@ The problems are small (k up to a few hundred) and solved every step, so numpy c
 its time in per-call overhead (tens of calls per Newton step) and Python code in the PGS
 loop over contacts. The work is therefore done by numba kernels, loops over contacts
 compiled once and cached beside this file (`@numba.njit(cache=True)`; the first call of a
-fresh checkout compiles for several seconds): one Python-to-numba call per `solve`, whose
-cost is then mostly the dense LU. The kernels call LAPACK directly through numba's own
-bindings of scipy's (numba.np.linalg._LAPACK, private to numba): dgesv, whose info
-reports a singular matrix (which ends the Newton attempt) without the finiteness checks,
-copies and exceptions of np.linalg.solve, and, when a node has several contacts, dgelsd
-(the least-squares solve of np.linalg.lstsq).
+fresh checkout compiles for several seconds): one Python-to-numba call per `solve`. The
+kernels call LAPACK directly through numba's own bindings of scipy's
+(numba.np.linalg._LAPACK, private to numba): dpotrf and dgetrf, whose info reports a
+matrix that is not positive definite (LU then) or singular (which ends the Newton attempt)
+without the finiteness checks, copies and exceptions of np.linalg.solve, and, when a node
+has several contacts, dgelsd (the least-squares solve of np.linalg.lstsq).
 """
 
 from __future__ import annotations
