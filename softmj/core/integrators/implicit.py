@@ -222,10 +222,7 @@ def _prescribed(
         w[fixed[i]] = w_fixed[i]
     out = np.empty(free.size)
     for r in range(free.size):
-        total = 0.0
-        for j in range(indptr[r], indptr[r + 1]):
-            total += data[j] * w_fixed[indices[j]]
-        out[r] = rhs[free[r]] - total
+        out[r] = rhs[free[r]] - _row_times(indptr, indices, data, r, w_fixed)
     return out
 
 
@@ -243,11 +240,19 @@ def _reactions(
     S_fixed_rows in CSR (indptr, indices, data)."""
     out = np.empty(fixed.size)
     for r in range(fixed.size):
-        total = 0.0
-        for j in range(indptr[r], indptr[r + 1]):
-            total += data[j] * w[indices[j]]
-        out[r] = (total - rhs[fixed[r]]) / hth
+        out[r] = (_row_times(indptr, indices, data, r, w) - rhs[fixed[r]]) / hth
     return out
+
+
+@numba.njit(cache=True)
+def _row_times(
+    indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, r: int, x: np.ndarray
+) -> float:
+    """Row r of a CSR matrix (indptr, indices, data) times x, summed in the row's order."""
+    total = 0.0
+    for j in range(indptr[r], indptr[r + 1]):
+        total += data[j] * x[indices[j]]
+    return total
 
 
 @dataclass
