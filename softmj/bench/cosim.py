@@ -132,17 +132,20 @@ def example_cases(quick: bool) -> dict[str, Case]:
     # The push on finer meshes: how the ratio goes with the body's size (the contact set
     # along the table grows with the mesh, and its dense solve with it).
     for nodes in () if quick else FINER_PUSH_NODES:
-        cases[f"push_2d {nodes[0]}x{nodes[1]}"] = (
-            lambda nodes=nodes: push.run(duration=FINER_PUSH_DURATION, nodes=nodes),
-            lambda nodes=nodes: scenario_alone_ms(
-                push.build("three_element", DT, nodes),
-                push.scenario(push.DEPTH, FINER_PUSH_DURATION),
-            ),
-            lambda nodes=nodes: bare_step_seconds(
-                push.build("three_element", DT, nodes), "block", steps=100
-            ),
-        )
+        cases[f"push_2d {nodes[0]}x{nodes[1]}"] = finer_push(push, nodes)
     return cases
+
+
+def finer_push(push: ModuleType, nodes: tuple[int, int]) -> Case:
+    """The push example's `Case` on a mesh of nodes[0] x nodes[1] nodes."""
+    return (
+        lambda: push.run(duration=FINER_PUSH_DURATION, nodes=nodes),
+        lambda: scenario_alone_ms(
+            push.build("three_element", DT, nodes),
+            push.scenario(push.DEPTH, FINER_PUSH_DURATION),
+        ),
+        lambda: bare_step_seconds(push.build("three_element", DT, nodes), "block", steps=100),
+    )
 
 
 def example_table(quick: bool, rounds: int) -> dict:

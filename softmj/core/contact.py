@@ -319,6 +319,14 @@ class ContactSolver:
     first Newton step of a contact set that persists takes the statuses the last step ended
     with, so an unchanged set is solved in one step."""
 
+    # what the last solve leaves for the next (set by `reset` and `solve`)
+    _keys_last: np.ndarray
+    _forces: np.ndarray
+    _nodes: np.ndarray
+    _obstacles: np.ndarray
+    _memo: tuple[np.ndarray, ...]
+    _statuses: np.ndarray
+
     def __init__(
         self,
         rtol: float = DEFAULT_RTOL,

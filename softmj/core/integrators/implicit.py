@@ -399,11 +399,13 @@ class Implicit:
         errors: dict[str, np.ndarray] = {}
         if fac.fixed.size:
             error_now = state.u[fac.fixed] - active.targets(t0, dim)
-            before = [state.constraint_errors.get(name) for name in active.names]
-            if any(error is None for error in before):  # new constraints: no history yet
+            history = state.constraint_errors
+            if all(name in history for name in active.names):
+                before = [history[name] for name in active.names]
+            else:  # new constraints: no history yet
                 before = [
-                    error_now[s] if error is None else error
-                    for error, s in zip(before, active.slices, strict=True)
+                    history.get(name, error_now[s])
+                    for name, s in zip(active.names, active.slices, strict=True)
                 ]
             error_before = np.concatenate(before) if len(before) > 1 else before[0]
             rhs_free = _prescribed(
