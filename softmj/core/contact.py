@@ -363,11 +363,21 @@ class ContactSolver:
         return result
 
     def reset(self) -> None:
-        """Forget the warm start and the Newton factor."""
-        self._keys_last = self._nodes = self._obstacles = np.zeros(0, np.int64)
-        self._forces = np.zeros((0, 0))
-        self._memo = factor_memo(0)
-        self._statuses = np.zeros(0, np.int64)
+        """Forget the warm start and the Newton factor (shared empty arrays: a body out of
+        contact resets every step)."""
+        self._keys_last = self._nodes = self._obstacles = self._statuses = _NO_INTS
+        self._forces = _NO_FORCES
+        self._memo = _NO_MEMO
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+# What a reset solver holds: empty and read-only (a solve replaces them before writing).
+_NO_INTS, _NO_FORCES = _read_only(np.zeros(0, np.int64)), _read_only(np.zeros((0, 0)))
+_NO_MEMO = tuple(_read_only(array) for array in factor_memo(0))
 
 
 @numba.njit(cache=True)
