@@ -113,7 +113,8 @@ class BodyStep:
         received: force and torque (about xipos at the step start) [N, N m] the soft body
             received from each MuJoCo body, shape (nbody, 6); MuJoCo was given minus this.
         counts: how many forces each MuJoCo body gave, shape (nbody,).
-        u: displacement after the step [m], shape (n_dofs,), or None if not recorded.
+        u: displacement after the step [m], shape (n_dofs,) (the step's State's own array,
+            not a copy), or None if not recorded.
 
     The world-frame views (contact_points, contact_forces, contact_geoms, contact_nodes,
     contact_bodies for the contacts that carry a force; grasp_points, grasp_forces,
