@@ -107,14 +107,14 @@ def body_step(
     grasps = _held(soft, state.multipliers)
     nbody = xipos.shape[0]
     received, counts = np.zeros((nbody, 6)), np.zeros(nbody, np.int64)
-    slots = soft.geom_slots
+    table = soft.detector.table  # what a contact's obstacle slot names
     if not _received(
         received,
         counts,
         forces,
         candidates.nodes,
         candidates.obstacle,
-        slots[:, 1],
+        table.bodies,
         grasps[0],
         grasps[1],
         grasps[3],
@@ -126,7 +126,7 @@ def body_step(
             f"(t={state.t:.6g} s); nothing was sent to MuJoCo"
         )
     u = state.u if record_state else None
-    return BodyStep(candidates, forces, slots, body, grasps, nodal, received, counts, u)
+    return BodyStep(candidates, forces, table, body, grasps, nodal, received, counts, u)
 
 
 def _held(

@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
+from softmj.coupling.detect import GeomTable
 
 
 @numba.njit(cache=True)
@@ -104,7 +105,7 @@ class BodyStep:
     Attributes:
         contacts: the step's contact candidates (core frame; `obstacle` are slots of `geoms`).
         forces: contact force of each candidate on the body [N], shape (c, dim), core frame.
-        geoms: MuJoCo geom id (column 0) and body id (column 1) of each slot, shape (g, 2).
+        geoms: the geoms the contacts' obstacle slots name (ids and body ids).
         body: rest positions (n, dim), u after the step (n dim,), placement frame (3, dim)
             and origin (3,): what maps core points and forces to the world.
         grasps: held nodes (h,), their multipliers (h, dim) [N], pad geoms (h,) and finger
@@ -123,7 +124,7 @@ class BodyStep:
 
     contacts: ContactSet
     forces: np.ndarray
-    geoms: np.ndarray
+    geoms: GeomTable
     body: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     grasps: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     nodal: np.ndarray
@@ -137,8 +138,8 @@ class BodyStep:
             self.forces,
             self.contacts.nodes,
             self.contacts.obstacle,
-            self.geoms[:, 0],
-            self.geoms[:, 1],
+            self.geoms.ids,
+            self.geoms.bodies,
             *self.body,
         )
 
@@ -213,6 +214,8 @@ class BodyStep:
 
     def force_from(self, body: int) -> np.ndarray:
         """Net force [N] (3,) this soft body received from MuJoCo body `body` (0 if none)."""
+        if not 0 <= body < self.received.shape[0]:
+            return np.zeros(3)
         return self.received[body, :3].copy()
 
 

@@ -109,11 +109,8 @@ class SoftBody:
             energy=spec.energy,
         )
         self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
-        #: (geom id, body id) of each entry of `geoms`: what a contact's obstacle slot names.
-        self.geom_slots = np.array([(g.id, g.body) for g in self.geoms], np.int64).reshape(-1, 2)
         self.no_multipliers = np.zeros((0, spec.body.dim))  # the grasp forces while none
-        for array in (self.geom_slots, self.no_multipliers):
-            array.setflags(write=False)
+        self.no_multipliers.setflags(write=False)
         self.boundary = spec.body.mesh.boundary_nodes().astype(np.int64)
         self.detector = Detector(self.geoms, spec.margin, spec.friction)
         self.solver = solver
