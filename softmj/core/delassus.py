@@ -149,31 +149,38 @@ def _from_frames(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
 def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """W (k, k) in contact frames (c, d, d): Wl[i a, j b] = frames[i, a] . W[i, j] . frames[j, b].
 
-    Two block-diagonal products, L = T W (rows) then Wl = L T^T (columns).
+    Row by row: the row combination L = frames[i, a] . W[i rows] into one k-long buffer (a
+    contiguous loop), then each block of that row turned by frames[j] (no k x k
+    intermediate).
     """
     c, d = frames.shape[0], frames.shape[1]
     k = c * d
-    left = np.zeros((k, k))
-    for i in range(c):
-        for a in range(d):
-            out = left[i * d + a]
-            for r in range(d):
-                f, row = frames[i, a, r], W[i * d + r]
-                for column in range(k):
-                    out[column] += f * row[column]
     Wl = np.empty((k, k))
-    for row in range(k):
-        source, out = left[row], Wl[row]
-        for j in range(c):
-            s = j * d
+    left = np.empty(k)
+    for i in range(c):
+        s_i = i * d
+        for a in range(d):
+            out = Wl[s_i + a]
             if d == 2:
-                x, y = source[s], source[s + 1]
-                out[s] = x * frames[j, 0, 0] + y * frames[j, 0, 1]
-                out[s + 1] = x * frames[j, 1, 0] + y * frames[j, 1, 1]
+                f0, f1 = frames[i, a, 0], frames[i, a, 1]
+                r0, r1 = W[s_i], W[s_i + 1]
+                for column in range(k):
+                    left[column] = f0 * r0[column] + f1 * r1[column]
+                for j in range(c):
+                    s = j * d
+                    x, y = left[s], left[s + 1]
+                    out[s] = x * frames[j, 0, 0] + y * frames[j, 0, 1]
+                    out[s + 1] = x * frames[j, 1, 0] + y * frames[j, 1, 1]
             else:
-                x, y, z = source[s], source[s + 1], source[s + 2]
-                for b in range(3):
-                    out[s + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
+                f0, f1, f2 = frames[i, a, 0], frames[i, a, 1], frames[i, a, 2]
+                r0, r1, r2 = W[s_i], W[s_i + 1], W[s_i + 2]
+                for column in range(k):
+                    left[column] = f0 * r0[column] + f1 * r1[column] + f2 * r2[column]
+                for j in range(c):
+                    s = j * d
+                    x, y, z = left[s], left[s + 1], left[s + 2]
+                    for b in range(3):
+                        out[s + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
     return Wl
 
 
@@ -516,22 +523,37 @@ def _factor_solve(memo, m: int, x: np.ndarray) -> None:
 
 
 @numba.njit(cache=True)
-def _backward_error(A: np.ndarray, x: np.ndarray, b: np.ndarray, r: np.ndarray) -> float:
-    """r = b - A x (A (m, m) in Fortran order, by columns) and the backward error
-    |r| / (|A| |x| + |b|), max norms (|A| the largest row sum of |A|)."""
-    m = b.size
+def _row_sum_norm(A: np.ndarray) -> float:
+    """The largest row sum of |A| (A (m, m) in Fortran order, summed by columns)."""
+    m = A.shape[0]
     rows = np.zeros(m)
+    for j in range(m):
+        for i in range(m):
+            rows[i] += abs(A[i, j])
+    largest = 0.0
+    for i in range(m):
+        largest = max(largest, rows[i])
+    return largest
+
+
+@numba.njit(cache=True)
+def _backward_error(
+    A: np.ndarray, x: np.ndarray, b: np.ndarray, r: np.ndarray, norm: float
+) -> float:
+    """r = b - A x (A (m, m) in Fortran order, by columns) and the backward error
+    |r| / (|A| |x| + |b|), max norms, with |A| = `norm` (`_row_sum_norm`, the same for every
+    correction of one solve)."""
+    m = b.size
     r[:] = b
     for j in range(m):
         xj = x[j]
         for i in range(m):
             r[i] -= A[i, j] * xj
-            rows[i] += abs(A[i, j])
-    worst = scale_a = scale_x = scale_b = 0.0
+    worst = scale_x = scale_b = 0.0
     for i in range(m):
-        worst, scale_a = max(worst, abs(r[i])), max(scale_a, rows[i])
+        worst = max(worst, abs(r[i]))
         scale_x, scale_b = max(scale_x, abs(x[i])), max(scale_b, abs(b[i]))
-    scale = scale_a * scale_x + scale_b
+    scale = norm * scale_x + scale_b
     return worst / scale if scale > 0.0 else worst
 
 
@@ -577,13 +599,14 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
         x = b.copy()
         _factor_solve(memo, m, x)
         r = np.empty(m)
-        error = _backward_error(A, x, b, r)
+        norm = _row_sum_norm(A)
+        error = _backward_error(A, x, b, r, norm)
         for _ in range(LAGGED_CORRECTIONS):
             if not error > LAGGED_BACKWARD_ERROR:
                 break
             _factor_solve(memo, m, r)
             x += r
-            last, error = error, _backward_error(A, x, b, r)
+            last, error = error, _backward_error(A, x, b, r, norm)
             if not error < 1e-2 * last:
                 break
         if error <= LAGGED_BACKWARD_ERROR:
