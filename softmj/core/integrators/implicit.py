@@ -163,21 +163,30 @@ def _add_cached_rows(
 ) -> bool:
     """w += sum_d force[d] rows[slot[d]] over the DOFs d with a force, in place, if each has
     a row (slot[d] >= 0) and their count times w.size is at most `limit`; else False,
-    leaving w as it was."""
+    leaving w as it was. Rows are added four at a time, so w is read and written once per
+    four rows (the loop is bound by reading the rows)."""
+    loaded = np.empty(force.size, np.int64)
     count = 0
     for d in range(force.size):
         if force[d] != 0.0:
             if slot[d] < 0:
                 return False
+            loaded[count] = d
             count += 1
     if count * w.size > limit:
         return False
-    for d in range(force.size):
-        f = force[d]
-        if f != 0.0:
-            row = rows[slot[d]]
-            for i in range(w.size):
-                w[i] += f * row[i]
+    j = 0
+    while j + 4 <= count:
+        d0, d1, d2, d3 = loaded[j], loaded[j + 1], loaded[j + 2], loaded[j + 3]
+        f0, f1, f2, f3 = force[d0], force[d1], force[d2], force[d3]
+        r0, r1, r2, r3 = rows[slot[d0]], rows[slot[d1]], rows[slot[d2]], rows[slot[d3]]
+        for i in range(w.size):
+            w[i] += (f0 * r0[i] + f1 * r1[i]) + (f2 * r2[i] + f3 * r3[i])
+        j += 4
+    for d in loaded[j:count]:
+        f, row = force[d], rows[slot[d]]
+        for i in range(w.size):
+            w[i] += f * row[i]
     return True
 
 
