@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -277,10 +278,13 @@ class Scenario:
             out.append(item)
         return out
 
-    @property
+    @cached_property
     def starts(self) -> np.ndarray:
-        """Start time of each phase [s], shape (n_phases,)."""
-        return np.concatenate([[0.0], np.cumsum([p.duration for p in self.phases])[:-1]])
+        """Start time of each phase [s], shape (n_phases,), read-only (computed once: a
+        runner reads it every step)."""
+        starts = np.concatenate([[0.0], np.cumsum([p.duration for p in self.phases])[:-1]])
+        starts.setflags(write=False)
+        return starts
 
     @property
     def duration(self) -> float:
