@@ -328,6 +328,77 @@ def test_geom_motion_matches_mujoco_per_geom() -> None:
             np.testing.assert_allclose(linear[b], v, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("example", ["push", "grasp"])
+def test_detection_from_mujoco_arrays_equals_detection_from_geom_states(example: str) -> None:
+    """The one-call detection (`Detector.find_in_frames`, poses and velocities read from
+    MuJoCo's arrays) finds exactly the candidates of `Detector.find` given the geom states
+    of `MujocoSide.geom_motion` (checked against mj_objectVelocity above), with the fingers
+    moving into the body (2D push, 3D squeeze), and with the geoms' velocities randomized."""
+    if example == "push":  # halfway through the press (settle 0.2 s, press 1 s)
+        cosim, name, steps = push_2d.build("three_element", 1e-3), "block", 700
+        scenario = push_2d.scenario(push_2d.DEPTH, 3.7)
+    else:  # near the end of the squeeze (settle 0.1 s, descend 0.4 s, squeeze 0.4 s)
+        cosim, name, steps = grasp_lift_3d.build("three_element", 1e-3), "cube", 860
+        scenario = grasp_lift_3d.scenario(grasp_lift_3d.SQUEEZE, grasp_lift_3d.LIFT, 2.0)
+    soft = cosim.soft(name)
+    assert soft.reads_frames
+    runner = ScenarioRunner(cosim, scenario)
+    for _ in range(steps):
+        runner.apply()
+        cosim.step()
+    side, rng = cosim.mujoco, np.random.default_rng(5)
+    for trial in range(2):
+        if trial:  # fast geoms: the margins grow with the speeds
+            side.data.qvel[:] = rng.normal(scale=0.3, size=side.model.nv)
+            mujoco.mj_forward(side.model, side.data)
+        state, table = soft.state, soft.detector.table
+        velocities = state.v.reshape(-1, soft.dim)
+        expected = soft.detector.find(
+            soft.placement,
+            soft.positions(),
+            velocities,
+            soft.free_boundary,
+            cosim.geom_states(table.geoms),
+            cosim.dt,
+        )
+        found = soft.detector.find_in_frames(
+            soft.placement,
+            soft.spec.body.mesh.points,
+            state.u,
+            velocities,
+            soft.free_boundary,
+            side.geom_frames,
+            cosim.dt,
+        )
+        assert expected.size > 10 and np.abs(expected.obstacle_velocity).max() > 0
+        for field in ("nodes", "normal", "gap", "obstacle_velocity", "friction", "obstacle"):
+            np.testing.assert_array_equal(getattr(found, field), getattr(expected, field))
+
+
+def test_mocap_and_mesh_geoms_are_detected_from_geom_states() -> None:
+    """A geom under a mocap body (whose velocity MuJoCo does not hold) or a mesh geom (its
+    hull distance is numpy) keeps detection on the geom states."""
+    xml = """
+    <mujoco><asset><mesh name="cube" vertex="-1 -1 -1 1 -1 -1 -1 1 -1 1 1 -1 -1 -1 1 1 -1 1
+        -1 1 1 1 1 1" scale="0.01 0.01 0.01"/></asset><worldbody>
+      <geom name="floor" type="plane" size="1 1 0.1"/>
+      <body name="hand" mocap="true" pos="0 0 0.1"><geom name="ball" type="sphere" size="0.01"/>
+      </body>
+      <geom name="lump" type="mesh" mesh="cube" pos="0.2 0 0.05"/>
+    </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    body = Body(mesh=box((0.02, 0.02, 0.02), (3, 3, 3)), material=Elastic(1e4, 0.3), density=1e3)
+    specs = [
+        SoftBodySpec(name=name, body=body, geoms=geoms)
+        for name, geoms in (("floor", ["floor"]), ("hand", ["floor", "ball"]), ("lump", ["lump"]))
+    ]
+    cosim = CoSimulation(model, specs)
+    assert cosim.soft("floor").reads_frames
+    assert not cosim.soft("hand").reads_frames
+    assert not cosim.soft("lump").reads_frames
+    cosim.step()  # both paths step
+
+
 # Names, divergence, NaN guards ----------------------------------------------------------------
 
 

@@ -284,9 +284,10 @@ class CoSimulation:
         side, dt, timings = self.mujoco, self.dt, self.timings
         start = clock.perf_counter()
         side.begin_step(dt)
-        states: dict[str, GeomStates] = {}
+        states: dict[str, GeomStates | None] = {}
         for soft in self.bodies.values():
-            states[soft.name] = self._geom_states(soft.detector.table)
+            reads = soft.reads_frames
+            states[soft.name] = None if reads else self._geom_states(soft.detector.table)
             if soft.grasps:
                 self._move_fingers(soft)
         xipos = side.data.xipos.copy()
@@ -314,18 +315,32 @@ class CoSimulation:
             self.records.append(record)
         return record
 
-    def _soft_step(self, soft: SoftBody, states: GeomStates, xipos: np.ndarray) -> BodyStep:
+    def _soft_step(self, soft: SoftBody, states: GeomStates | None, xipos: np.ndarray) -> BodyStep:
+        """One body's soft step; `states` are its geoms' poses and velocities, None where the
+        detector reads them from MuJoCo itself (`SoftBody.reads_frames`)."""
         dim, timings = soft.dim, self.timings
         start = clock.perf_counter()
         state = soft.state
-        candidates = soft.detector.find(
-            soft.placement,
-            state.positions(soft.spec.body),
-            state.v.reshape(-1, dim),
-            soft.free_boundary,
-            states,
-            self.dt,
-        )
+        velocities = state.v.reshape(-1, dim)
+        if states is None:
+            candidates = soft.detector.find_in_frames(
+                soft.placement,
+                soft.spec.body.mesh.points,
+                state.u,
+                velocities,
+                soft.free_boundary,
+                self.mujoco.geom_frames,
+                self.dt,
+            )
+        else:
+            candidates = soft.detector.find(
+                soft.placement,
+                state.positions(soft.spec.body),
+                velocities,
+                soft.free_boundary,
+                states,
+                self.dt,
+            )
         detected = clock.perf_counter()
         solved: list[ContactResult] = []
 

@@ -22,7 +22,9 @@ pre-filter, the signed distance by the compiled primitives of softmj.core.shapes
 and the friction. Convex (mesh) geoms are rare: a first kernel lists their pre-filtered pairs,
 `convex_hull_distance` (numpy) measures them, and the main kernel takes those distances in
 order. What does not change between steps (kinds, sizes, bounds, frictions of a geom list) is
-computed once per list. numba's cache keys a kernel on its own file only: after editing the
+computed once per list. A coupling step whose geoms are neither convex nor moved by a mocap
+body detects in one compiled call (`Detector.find_in_frames`): the geoms' poses and velocities
+are read there from MuJoCo's arrays, by the kernel `MujocoSide.geom_motion` uses. numba's cache keys a kernel on its own file only: after editing the
 primitives in shapes.py, delete the cached kernels of this module (its __pycache__/*.nbi,
 *.nbc), or they keep the old formulas (tests/test_detect_kernels.py would then fail).
 """
@@ -38,7 +40,7 @@ import numpy as np
 
 from softmj.core.contact import ContactSet
 from softmj.core.shapes import CONVEX, ELLIPSOID, KIND_CODES, convex_hull_distance, point_distance
-from softmj.coupling.mujoco_side import GeomInfo
+from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, frame_motion
 from softmj.coupling.placement import Placement
 from softmj.errors import CouplingError
 
@@ -283,6 +285,38 @@ def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, c
     )
 
 
+@numba.njit(cache=True)
+def _candidates_in_frames(
+    rest,
+    u,
+    velocities,
+    nodes,
+    origin,
+    frame,
+    shapes,
+    frames,
+    ids,
+    bodies,
+    rbound,
+    margin,
+    dt,
+    body_friction,
+    min_in_plane,
+):
+    """`_candidates` of geoms without convex ones, in one call from what a coupling step
+    holds: node positions rest (n, dim) + u (n dim,), and each geom's pose and velocity read
+    from MuJoCo's arrays by `frame_motion` (frames: geom_xpos, geom_xmat, cvel, subtree_com,
+    roots; ids and bodies (g,) the geoms' ids and bodies)."""
+    xpos, xmat, cvel, com, roots = frames
+    position, rotation, angular, linear = frame_motion(xpos, xmat, cvel, com, roots, ids, bodies)
+    positions = rest + u.reshape(rest.shape)
+    body = (positions, velocities, nodes, origin, frame)
+    motion = (position, rotation, linear, angular, rbound, margin, dt)
+    return _candidates(
+        body, shapes, motion, body_friction, min_in_plane, np.empty(0), np.empty((0, 3))
+    )
+
+
 _NO_CONVEX_GAP = np.zeros(0)
 _NO_CONVEX_NORMAL = np.zeros((0, 3))
 
@@ -371,14 +405,63 @@ class Detector:
                 convex_gap[mine], convex_normal[mine] = convex_hull_distance(
                     table.geoms[slot].hull, local[mine], exact_below=reach[slot]
                 )
-        nodes, normal, gap, velocity, mu, obstacle = _candidates(
-            body, shapes, motion, self.friction, MIN_IN_PLANE, convex_gap, convex_normal
+        return _contact_set(
+            _candidates(
+                body, shapes, motion, self.friction, MIN_IN_PLANE, convex_gap, convex_normal
+            )
         )
-        return ContactSet.trusted(
-            nodes=nodes,
-            normal=normal,
-            gap=gap,
-            obstacle_velocity=velocity,
-            friction=mu,
-            obstacle=obstacle,
+
+    def reads_frames(self, side: MujocoSide) -> bool:
+        """True if `find_in_frames` serves these geoms: none is convex (their distances are
+        measured in numpy) and none moves with a mocap body (whose velocity MuJoCo does not
+        hold)."""
+        return not self.table.convex.size and not side.moved_by_mocap(self.table.bodies)
+
+    def find_in_frames(
+        self,
+        placement: Placement,
+        rest: np.ndarray,
+        u: np.ndarray,
+        velocities: np.ndarray,
+        nodes: np.ndarray,
+        frames: tuple[np.ndarray, ...],
+        dt: float,
+    ) -> ContactSet:
+        """`find` in one compiled call, the geoms' poses and velocities read from MuJoCo's
+        `MujocoSide.geom_frames`, node positions rest (n, dim) + u (n dim,), float64; only
+        where `reads_frames`."""
+        table = self.table
+        if nodes.size == 0 or not table.geoms:
+            return ContactSet.empty(placement.dim)
+        return _contact_set(
+            _candidates_in_frames(
+                rest,
+                u,
+                velocities,
+                nodes,
+                placement.position,
+                placement.frame,
+                self.shapes,
+                frames,
+                table.ids,
+                table.bodies,
+                table.rbound,
+                self.margin,
+                dt,
+                self.friction,
+                MIN_IN_PLANE,
+            )
         )
+
+
+def _contact_set(fields: tuple[np.ndarray, ...]) -> ContactSet:
+    """The ContactSet of `_candidates`' fields."""
+    nodes, normal, gap, velocity, mu, obstacle = fields
+    return ContactSet.trusted(
+        nodes=nodes,
+        normal=normal,
+        gap=gap,
+        obstacle_velocity=velocity,
+        friction=mu,
+        obstacle=obstacle,
+    )

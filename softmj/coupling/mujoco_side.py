@@ -120,6 +120,13 @@ class MujocoSide:
         self._roots = np.array(model.body_rootid, dtype=np.int64)
         # Views into MjData (its arrays never move), read every step.
         self._state = (data.qpos, data.qvel)
+        self.geom_frames = (
+            data.geom_xpos,
+            data.geom_xmat,
+            data.cvel,
+            data.subtree_com,
+            self._roots,
+        )
         self._warning_counts = data.warning.number
         self._xfrc = data.xfrc_applied
         nm = model.nmocap
@@ -215,9 +222,17 @@ class MujocoSide:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Positions (g, 3) [m], axes as columns (g, 3, 3), angular (g, 3) [rad/s] and linear
         (g, 3) [m/s] velocities at their origins of geoms `ids` (on bodies `bodies`), world:
-        the velocities are what `geom_velocity` gives, for many at once."""
+        the velocities are what `geom_velocity` gives, for many at once. Geoms on no mocap
+        body can also be read by a compiled caller straight from `geom_frames` (the MjData
+        views geom_xpos, geom_xmat, cvel, subtree_com and the bodies' roots) with
+        `frame_motion`."""
         d = self.data
         return self._frames(d.geom_xpos, d.geom_xmat, ids, bodies, self.geom_velocity)
+
+    def moved_by_mocap(self, bodies: Iterable[int]) -> bool:
+        """True if one of these bodies is a mocap body or moves with one: its velocity is
+        then not in MuJoCo's cvel (see `geom_motion`)."""
+        return any(self._mocap_ancestors[int(b)] >= 0 for b in bodies)
 
     def body_motion(
         self, bodies: np.ndarray
@@ -239,7 +254,7 @@ class MujocoSide:
         velocities from cvel (the velocity about each tree's centre of mass, as
         mj_objectVelocity) in one compiled pass; under a mocap body from `velocity(id)`."""
         d = self.data
-        position, rotation, angular, linear = _frame_motion(
+        position, rotation, angular, linear = frame_motion(
             positions, axes, d.cvel, d.subtree_com, self._roots, ids, bodies
         )
         if self.model.nmocap:
@@ -449,7 +464,7 @@ def _write_rows(
 
 
 @numba.njit(cache=True)
-def _frame_motion(
+def frame_motion(
     xpos: np.ndarray,
     xmat: np.ndarray,
     cvel: np.ndarray,

@@ -113,6 +113,8 @@ class SoftBody:
         self.no_multipliers.setflags(write=False)
         self.boundary = spec.body.mesh.boundary_nodes().astype(np.int64)
         self.detector = Detector(self.geoms, spec.margin, spec.friction)
+        # detection reads the geoms' motion from MuJoCo's arrays itself (one compiled call)
+        self.reads_frames = self.detector.reads_frames(side)
         self.solver = solver
         self.grasps: dict[int, Grasp] = {}  # by pad geom id; change through attach / detach
         self._holds()
