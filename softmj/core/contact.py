@@ -246,7 +246,8 @@ def solve_contacts(
         memo = factor_memo(c * dim)
     options = (cap, rtol, max_iterations, newton_every, memo)
     unknown = np.full(c, UNKNOWN, np.int64)
-    return _solved(context, contacts, dim, warm, warm_start is not None, unknown, options)
+    dofs = contact_dofs(contacts.nodes, dim)
+    return _solved(context, contacts, dim, dofs, warm, warm_start is not None, unknown, options)
 
 
 def _push_out_cap(max_push_out_speed: float | None) -> float:
@@ -260,21 +261,21 @@ def _solved(
     context: StepContext,
     contacts: ContactSet,
     dim: int,
+    dofs: np.ndarray,
     warm: np.ndarray,
     newton_first: bool,
     statuses: np.ndarray,
     options: tuple,
 ) -> ContactResult:
-    """`solve_contacts` on checked arguments: warm (c, dim) floats, the contacts' statuses
-    in the last solve (c,) (softmj.core.delassus.UNKNOWN if not known; overwritten with the
-    new ones) and the options (cap on the push-out speed [m/s], rtol, max_iterations,
-    newton_every, a memo of room c dim)."""
+    """`solve_contacts` on checked arguments: the contacts' DOFs (`contact_dofs`), warm (c,
+    dim) floats, the contacts' statuses in the last solve (c,) (softmj.core.delassus.UNKNOWN
+    if not known; overwritten with the new ones) and the options (cap on the push-out speed
+    [m/s], rtol, max_iterations, newton_every, a memo of room c dim)."""
     c = contacts.size
     if c and contacts.dim != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
     cap, rtol, max_iterations, newton_every, memo = options
     if c:
-        dofs = contact_dofs(contacts.nodes, dim)
         forces, force, sweeps, newton, residual = solve_step(
             context.delassus(dofs),
             contacts.normal,
@@ -348,7 +349,7 @@ class ContactSolver:
         return dict(zip(pairs, self._forces[on], strict=True))
 
     def solve(self, context: StepContext, contacts: ContactSet, dim: int) -> ContactResult:
-        keys, warm = _warm_start(
+        keys, warm, dofs = _warm_start(
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
         if warm is not self._forces or self._statuses.size != contacts.size:
@@ -356,7 +357,7 @@ class ContactSolver:
         if self._memo[1].size < contacts.size * dim:  # room to spare: contact sets vary
             self._memo = factor_memo(2 * contacts.size * dim)
         options = (self._cap, self.rtol, self.max_iterations, DEFAULT_NEWTON_EVERY, self._memo)
-        result = _solved(context, contacts, dim, warm, True, self._statuses, options)
+        result = _solved(context, contacts, dim, dofs, warm, True, self._statuses, options)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
@@ -383,17 +384,19 @@ _NO_MEMO = tuple(_read_only(array) for array in factor_memo(0))
 @numba.njit(cache=True)
 def _warm_start(
     nodes: np.ndarray, obstacles: np.ndarray, last_keys: np.ndarray, last_forces: np.ndarray, d: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """One int64 key per (node, obstacle) contact (obstacle ids taken modulo 2**32), and each
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One int64 key per (node, obstacle) contact (obstacle ids taken modulo 2**32), each
     contact's last force (c, d) by key: `last_forces` itself when the contacts are the last
-    ones in the same order, zero for a contact not among them."""
+    ones in the same order, zero for a contact not among them; and the contacts' DOFs
+    (`contact_dofs`, made here too: one compiled call per solve)."""
     c = nodes.size
     keys = np.empty(c, np.int64)
     for i in range(c):
         keys[i] = (nodes[i] << 32) | (obstacles[i] & 0xFFFFFFFF)
+    dofs = contact_dofs(nodes, d)
     known = last_forces.shape[1] == d and last_keys.size > 0
     if known and c == last_keys.size and (keys == last_keys).all():
-        return keys, last_forces
+        return keys, last_forces, dofs
     warm = np.zeros((c, d))
     if known and c:
         order = np.argsort(last_keys)
@@ -402,4 +405,4 @@ def _warm_start(
         for i in range(c):
             if ordered[at[i]] == keys[i]:
                 warm[i] = last_forces[order[at[i]]]
-    return keys, warm
+    return keys, warm, dofs

@@ -139,7 +139,7 @@ class _Factored:
         kept for the next call, which a persistent contact set makes with the same DOFs."""
         dofs = np.asarray(dofs, np.int64)
         cache = self.responses
-        if cache.block_dofs.size == dofs.size and (cache.block_dofs == dofs).all():
+        if _equal(cache.block_dofs, dofs):
             return cache.block
         slots = self.response_slots(dofs, hth)  # first: it may grow the rows
         block = _block(cache.rows, slots, dofs)
@@ -187,6 +187,17 @@ def _add_cached_rows(
         f, row = force[d], rows[slot[d]]
         for i in range(w.size):
             w[i] += f * row[i]
+    return True
+
+
+@numba.njit(cache=True)
+def _equal(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if the 1D arrays a and b hold the same values (one compiled pass, no temporary)."""
+    if a.size != b.size:
+        return False
+    for i in range(a.size):
+        if a[i] != b[i]:
+            return False
     return True
 
 
