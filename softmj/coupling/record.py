@@ -240,30 +240,38 @@ def action_reaction_mismatch(record: StepRecord) -> float:
     it; and overall: the net contact force the integrator applied plus the grasp forces,
     against minus the sum of all xfrc_applied forces. Each term is
     |received + applied| / |received| (absolute [N] when nothing was received).
+
+    In numpy, apart from the exchange's compiled wrench pass (an independent recomputation),
+    with the cross products written out by components: the examples call this every step.
     """
     if record.xfrc is None or record.xipos is None:
         return 0.0
-    nbody = record.xfrc.shape[0]
-    received = np.zeros((nbody, 6))
+    received = np.zeros_like(record.xfrc)
     total = np.zeros(3)
     for step in record.bodies.values():
         points = np.concatenate([step.contact_points, step.grasp_points])
         forces = np.concatenate([step.contact_forces, step.grasp_forces])
         owners = np.concatenate([step.contact_bodies, step.grasp_bodies]).astype(np.int64)
-        np.add.at(received[:, :3], owners, forces)
-        np.add.at(received[:, 3:], owners, np.cross(points - record.xipos[owners], forces))
+        arms = points - record.xipos[owners]
+        torques = arms[:, _NEXT] * forces[:, _AFTER] - arms[:, _AFTER] * forces[:, _NEXT]
+        np.add.at(received, owners, np.concatenate([forces, torques], axis=1))
         total += step.contact_total + step.grasp_forces.sum(axis=0)
-    worst = 0.0
-    touched = np.flatnonzero(np.any(received != 0.0, axis=1) | np.any(record.xfrc != 0.0, axis=1))
-    for b in touched:
-        worst = max(worst, _relative(received[b], record.xfrc[b]))
-    return max(worst, _relative(total, record.xfrc[:, :3].sum(axis=0)))
+    touched = (received != 0.0).any(axis=1) | (record.xfrc != 0.0).any(axis=1)
+    rows = _relative(received[touched], record.xfrc[touched])
+    overall = _relative(total[None, :], record.xfrc[None, :, :3].sum(axis=1))
+    return float(max(rows.max(initial=0.0), overall[0]))
 
 
-def _relative(received: np.ndarray, applied: np.ndarray) -> float:
-    scale = float(np.linalg.norm(received))
-    residual = float(np.linalg.norm(received + applied))
-    return residual / scale if scale > 0.0 else residual
+#: Components i + 1 and i + 2 (mod 3): (a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _relative(received: np.ndarray, applied: np.ndarray) -> np.ndarray:
+    """|received + applied| / |received| per row (absolute where |received| = 0), (m,)."""
+    scale = np.sqrt((received * received).sum(axis=1))
+    summed = received + applied
+    residual = np.sqrt((summed * summed).sum(axis=1))
+    return np.where(scale > 0.0, residual / np.where(scale > 0.0, scale, 1.0), residual)
 
 
 @dataclass
