@@ -478,48 +478,75 @@ def _jacobian_row(
     return p[i, a] - radius * direction[t]
 
 
-def factor_memo(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def factor_memo(k: int) -> tuple[np.ndarray, ...]:
     """Room for the Newton factor of up to k unknowns, kept between solves: meta (4,) (the
     factor's size m, its kind: none, Cholesky or LU, and the counts of solves done on a kept
     factor and of factorizations), the key of the contacts and statuses the factor was made
-    for (k,), the factor (k, k) in Fortran order and LU's row swaps (k,)."""
+    for (k,), the factor (k, k) in Fortran order (as LAPACK writes it), LU's row swaps (k,)
+    and the factor's two triangles as the solves read them (2, k k) (`_triangles`)."""
     return (
         np.array([0, _NO_FACTOR, 0, 0], np.int64),
         np.zeros(k, np.int64),
         np.zeros((k, k)).T,
         np.zeros(k, F_INT_nptype),
+        np.zeros((2, k * k)),
     )
+
+
+@numba.njit(cache=True)
+def _triangles(factor: np.ndarray, m: int, cholesky: bool, out: np.ndarray) -> None:
+    """The factor's triangles as two lower triangular m x m matrices in C order, out[0] and
+    out[1] (flat): the lower one (L; unit diagonal, not stored, for LU) and the upper one
+    reversed in both axes (J U J, or J L^T J for Cholesky, J the reversal), so both solves
+    are forward substitutions over rows that follow each other in memory."""
+    lower, upper = out[0, : m * m].reshape((m, m)), out[1, : m * m].reshape((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            lower[i, j] = factor[i, j]
+            # row i of J U J is row m-1-i of U reversed; of J L^T J, column m-1-i of L
+            a, b = m - 1 - i, m - 1 - j
+            upper[i, j] = factor[b, a] if cholesky else factor[a, b]
+
+
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+def _forward(rows: np.ndarray, x: np.ndarray, unit: bool) -> None:
+    """x = T^{-1} x in place, T = rows (m, m) lower triangular (C order; a unit diagonal if
+    `unit`), by rows: one contiguous dot product per unknown, reassociated (vectorized)."""
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        total = 0.0
+        for j in range(i):
+            total += row[j] * x[j]
+        x[i] -= total
+        if not unit:
+            x[i] /= row[i]
 
 
 @numba.njit(cache=True)
 def _factor_solve(memo, m: int, x: np.ndarray) -> None:
     """x = F^{-1} x in place with the memo's factor F of size m (Cholesky: L L^T; LU: P L U
-    with unit lower L). The loops run down the columns of the Fortran-order factor."""
-    meta, _, factor, pivots = memo
-    cholesky = meta[1] == _CHOLESKY
-    if not cholesky:
+    with unit lower L): the row swaps, L y = x, then U x = y (or L^T x = y) as the forward
+    substitution J U J (J x) = J y on the reversed upper triangle (`_triangles`). The sums
+    are reassociated: results move at round-off, and a solve on a kept factor is checked by
+    its backward error anyway (`_memo_solve`)."""
+    meta, _, _, pivots, triangles = memo
+    lu = meta[1] != _CHOLESKY
+    if lu:
         for i in range(m):  # the row swaps, in order
             j = pivots[i] - 1
             if j != i:
                 x[i], x[j] = x[j], x[i]
-    for j in range(m):  # L y = x, by columns
-        if cholesky:
-            x[j] /= factor[j, j]
-        xj = x[j]
-        for i in range(j + 1, m):
-            x[i] -= factor[i, j] * xj
-    if cholesky:
-        for i in range(m - 1, -1, -1):  # L^T x = y: row i of L^T is column i of L
-            total = x[i]
-            for j in range(i + 1, m):
-                total -= factor[j, i] * x[j]
-            x[i] = total / factor[i, i]
-        return
-    for j in range(m - 1, -1, -1):  # U x = y, by columns
-        x[j] /= factor[j, j]
-        xj = x[j]
-        for i in range(j):
-            x[i] -= factor[i, j] * xj
+    _forward(triangles[0, : m * m].reshape((m, m)), x, lu)
+    _reverse(x, m)
+    _forward(triangles[1, : m * m].reshape((m, m)), x, False)
+    _reverse(x, m)
+
+
+@numba.njit(cache=True)
+def _reverse(x: np.ndarray, m: int) -> None:
+    """x[:m] reversed, in place."""
+    for i in range(m // 2):
+        x[i], x[m - 1 - i] = x[m - 1 - i], x[i]
 
 
 @numba.njit(cache=True)
@@ -562,7 +589,7 @@ def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
     """Factor A (m, m) into the memo, made for `key` (m,): Cholesky if `symmetric` and A is
     positive definite, else LU; returns 0, or LAPACK's info > 0 for a singular A (the memo
     then holds no factor)."""
-    meta, keys, factor, pivots = memo
+    meta, keys, factor, pivots, triangles = memo
     m = A.shape[0]
     k = factor.shape[0]
     info = 1
@@ -577,6 +604,7 @@ def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
     if info != 0:
         meta[1] = _NO_FACTOR
         return info
+    _triangles(factor, m, meta[1] == _CHOLESKY, triangles)
     meta[0] = m
     keys[:m] = key
     return 0
@@ -699,6 +727,7 @@ def _newton_step(
     columns = contact_dofs(on[:n_on], d)  # the unknowns kept
     kept = np.zeros(k, np.bool_)
     kept[columns] = True
+    dropped = np.flatnonzero(~kept)  # the separated contacts' unknowns, in order
     A = np.empty((m, m)).T  # Fortran order, for LAPACK
     rhs = np.empty(m)
     row = np.empty(k)
@@ -720,9 +749,8 @@ def _newton_step(
                 A[r, jj] = source[columns[jj]]
             if off_forces:  # separated contacts go to p = 0 exactly
                 known = 0.0
-                for j in range(k):
-                    if not kept[j]:
-                        known += source[j] * flat_p[j]
+                for j in dropped:
+                    known += source[j] * flat_p[j]
                 value -= known
             rhs[r] = value
     if redundant:  # a node in two contacts: A may be singular, take the least-norm step
