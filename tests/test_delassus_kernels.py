@@ -218,9 +218,9 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
 
 
 def _solved(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> np.ndarray:
-    """`_memo_solve` on copies (A in Fortran order, as the Newton step builds it)."""
+    """`_memo_solve` on copies (A in C order, as the Newton step builds it)."""
     x = b.copy()
-    assert delassus._memo_solve(np.asfortranarray(A), x, symmetric, key, memo) == 0
+    assert delassus._memo_solve(np.ascontiguousarray(A), x, symmetric, key, memo) == 0
     return x
 
 
@@ -283,7 +283,7 @@ def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -
 def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> None:
     """A singular matrix: dgetrf's info > 0, the right-hand side untouched and no factor
     kept (the next solve factors afresh)."""
-    A = np.asfortranarray(np.ones((3, 3)))
+    A = np.ones((3, 3))
     b = np.array([1.0, 2.0, 3.0])
     memo = delassus.factor_memo(3)
     x = b.copy()

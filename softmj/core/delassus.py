@@ -549,35 +549,34 @@ def _reverse(x: np.ndarray, m: int) -> None:
         x[i], x[m - 1 - i] = x[m - 1 - i], x[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _row_sum_norm(A: np.ndarray) -> float:
-    """The largest row sum of |A| (A (m, m) in Fortran order, summed by columns)."""
-    m = A.shape[0]
-    rows = np.zeros(m)
-    for j in range(m):
-        for i in range(m):
-            rows[i] += abs(A[i, j])
+    """The largest row sum of |A| (A (m, m) in C order)."""
     largest = 0.0
-    for i in range(m):
-        largest = max(largest, rows[i])
+    for i in range(A.shape[0]):
+        row = A[i]
+        total = 0.0
+        for j in range(A.shape[1]):
+            total += abs(row[j])
+        largest = max(largest, total)
     return largest
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def _backward_error(
     A: np.ndarray, x: np.ndarray, b: np.ndarray, r: np.ndarray, norm: float
 ) -> float:
-    """r = b - A x (A (m, m) in Fortran order, by columns) and the backward error
+    """r = b - A x (A (m, m) in C order, a dot product per row) and the backward error
     |r| / (|A| |x| + |b|), max norms, with |A| = `norm` (`_row_sum_norm`, the same for every
     correction of one solve)."""
     m = b.size
-    r[:] = b
-    for j in range(m):
-        xj = x[j]
-        for i in range(m):
-            r[i] -= A[i, j] * xj
     worst = scale_x = scale_b = 0.0
     for i in range(m):
+        row = A[i]
+        total = 0.0
+        for j in range(m):
+            total += row[j] * x[j]
+        r[i] = b[i] - total
         worst = max(worst, abs(r[i]))
         scale_x, scale_b = max(scale_x, abs(x[i])), max(scale_b, abs(b[i]))
     scale = norm * scale_x + scale_b
@@ -586,9 +585,9 @@ def _backward_error(
 
 @numba.njit(cache=True)
 def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
-    """Factor A (m, m) into the memo, made for `key` (m,): Cholesky if `symmetric` and A is
-    positive definite, else LU; returns 0, or LAPACK's info > 0 for a singular A (the memo
-    then holds no factor)."""
+    """Factor A (m, m, C order; copied into the memo's Fortran-order factor for LAPACK) into
+    the memo, made for `key` (m,): Cholesky if `symmetric` and A is positive definite, else
+    LU; returns 0, or LAPACK's info > 0 for a singular A (the memo then holds no factor)."""
     meta, keys, factor, pivots, triangles = memo
     m = A.shape[0]
     k = factor.shape[0]
@@ -612,7 +611,7 @@ def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
 
 @numba.njit(cache=True)
 def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
-    """b = A^{-1} b in place, A (m, m) in Fortran order; returns 0, or info > 0 (b untouched)
+    """b = A^{-1} b in place, A (m, m) in C order; returns 0, or info > 0 (b untouched)
     if A is singular.
 
     If the memo holds a factor made for the same key, A is solved on it by iterative
@@ -728,7 +727,7 @@ def _newton_step(
     kept = np.zeros(k, np.bool_)
     kept[columns] = True
     dropped = np.flatnonzero(~kept)  # the separated contacts' unknowns, in order
-    A = np.empty((m, m)).T  # Fortran order, for LAPACK
+    A = np.empty((m, m))  # C order: rows written and read whole
     rhs = np.empty(m)
     row = np.empty(k)
     flat_p, flat_y = p.ravel(), y.ravel()
@@ -755,8 +754,9 @@ def _newton_step(
             rhs[r] = value
     if redundant:  # a node in two contacts: A may be singular, take the least-norm step
         singular_values, rank = np.empty(m), np.empty(1, F_INT_nptype)
+        F = np.asfortranarray(A)  # LAPACK's order
         info = _dgelsd(
-            _DOUBLE, m, m, 1, A.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
+            _DOUBLE, m, m, 1, F.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
         )
     else:  # with no sliding row A is a principal block of the SPD Wl: Cholesky
         key = np.empty(m, np.int64)  # the contacts kept and which of them slide
