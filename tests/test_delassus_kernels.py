@@ -280,6 +280,33 @@ def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -
     np.testing.assert_array_equal(memo[1][:m], other)  # the new factor is kept for its key
 
 
+def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_new_one() -> None:
+    """A matrix moved so far that each correction gains only a factor 3-10 (the contraction
+    rate, the spectral radius of I - A0^-1 A, computed with numpy) is still solved on the
+    kept factor when the corrections this takes are fewer than m / 8 (cheaper than factoring
+    anew), to the same backward error; one moved past LAGGED_RATE is factored anew."""
+    rng = np.random.default_rng(11)
+    m = 96
+    B = rng.standard_normal((m, m))
+    A = B @ B.T + m * np.eye(m)
+    b = rng.standard_normal(m)
+    key = np.arange(m, dtype=np.int64)
+    memo = delassus.factor_memo(m)
+    _solved(A, b, True, key, memo)
+    factor = memo[2].copy()
+    E = rng.standard_normal((m, m))
+    for scale, refined in ((0.6, True), (6.0, False)):
+        moved = A + scale * (E + E.T)
+        rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
+        assert (0.1 < rate < delassus.LAGGED_RATE) if refined else rate > delassus.LAGGED_RATE
+        x = _solved(moved, b, True, key, memo)
+        np.testing.assert_allclose(x, np.linalg.solve(moved, b), rtol=1e-10, atol=1e-13)
+        residual = np.abs(b - moved @ x).max()
+        bound = np.abs(moved).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
+        assert residual <= delassus.LAGGED_BACKWARD_ERROR * bound
+        assert np.array_equal(memo[2], factor) == refined
+
+
 def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> None:
     """A singular matrix: dgetrf's info > 0, the right-hand side untouched and no factor
     kept (the next solve factors afresh)."""

@@ -49,12 +49,17 @@ HELD_COMPLIANCE = 1e-12
 
 #: A Newton matrix for the same contacts and statuses as the factor kept from the last one
 #: (the next Newton step of a solve, or the next coupling step of a persistent contact set,
-#: whose matrix moves only with the contact frames) is solved on that factor by iterative
-#: refinement, with up to this many corrections ...
-LAGGED_CORRECTIONS = 3
+#: whose matrix moves with the contact frames and, in 3D, the sliding directions) is solved
+#: on that factor by iterative refinement, with up to max(LAGGED_CORRECTIONS, m //
+#: LAGGED_UNKNOWNS_PER_CORRECTION) corrections for m unknowns (a correction, one triangular
+#: solve and one residual, costs about 4 m^2 flops; a new LU factor about 2 m^3 / 3: at m =
+#: 100, 2.7 us against 52 us measured, so a dozen corrections still cost less) ...
+LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 8
 #: ... until the backward error |b - A x| / (|A| |x| + |b|) (max norms) is below this (a
-#: direct solve reaches about 1e-16); otherwise the matrix is factored anew.
-LAGGED_BACKWARD_ERROR = 1e-13
+#: direct solve reaches about 1e-16); the matrix is factored anew when the errors' rate
+#: (each correction's error over the last) predicts that the corrections left will not get
+#: there, or is not below LAGGED_RATE.
+LAGGED_BACKWARD_ERROR, LAGGED_RATE = 1e-13, 0.5
 
 # numba's bindings of LAPACK (scipy's), a overwritten by the factor (Fortran order, leading
 # dimension lda): info = dgetrf(kind, m, n, a, lda, ipiv) (LU, 1-based row swaps ipiv),
@@ -617,8 +622,8 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
     If the memo holds a factor made for the same key, A is solved on it by iterative
     refinement (`LAGGED_CORRECTIONS`, `LAGGED_BACKWARD_ERROR`): exact in one correction when
     A is the matrix factored, a few when it moved a little. Otherwise, or if the refinement
-    does not get there (or gains less than a factor 100 per correction), A is factored into
-    the memo (`_factor`) and solved directly.
+    will not get there within the corrections that cost less than a factorization, A is
+    factored into the memo (`_factor`) and solved directly.
     """
     meta, keys = memo[0], memo[1]
     m = b.size
@@ -628,14 +633,21 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
         r = np.empty(m)
         norm = _row_sum_norm(A)
         error = _backward_error(A, x, b, r, norm)
-        for _ in range(LAGGED_CORRECTIONS):
+        budget = max(LAGGED_CORRECTIONS, m // LAGGED_UNKNOWNS_PER_CORRECTION)
+        for done in range(1, budget + 1):
             if not error > LAGGED_BACKWARD_ERROR:
                 break
             _factor_solve(memo, m, r)
             x += r
             last, error = error, _backward_error(A, x, b, r, norm)
-            if not error < 1e-2 * last:
+            rate = error / last
+            if not rate < LAGGED_RATE:
                 break
+            # corrections still needed at this rate: rate^n error <= the tolerance
+            if error > LAGGED_BACKWARD_ERROR and rate > 0.0:
+                needed = math.log(LAGGED_BACKWARD_ERROR / error) / math.log(rate)
+                if needed > budget - done:
+                    break
         if error <= LAGGED_BACKWARD_ERROR:
             b[:] = x
             meta[2] += 1
