@@ -26,9 +26,10 @@ computed once per list. A coupling step whose geoms are neither convex nor moved
 body detects in one compiled call (`Detector.find_in_frames`): the geoms' poses and velocities
 are read there from MuJoCo's arrays, by the kernel `MujocoSide.geom_motion` uses.
 
-numba's cache keys a kernel on its own file only: after editing the primitives in shapes.py,
-delete the cached kernels of this module (its __pycache__/*.nbi, *.nbc), or they keep the old
-formulas (tests/test_detect_kernels.py would then fail).
+numba's cache keys a kernel on its own file only: after editing the primitives in shapes.py
+or `frame_motion` in mujoco_side.py, delete the cached kernels of this module (its
+__pycache__/*.nbi, *.nbc), or they keep the old code (tests/test_detect_kernels.py would
+then fail).
 """
 
 from __future__ import annotations
