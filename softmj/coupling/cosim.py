@@ -290,8 +290,8 @@ class CoSimulation:
             states[soft.name] = None if reads else self._geom_states(soft.detector.table)
             if soft.grasps:
                 self._move_fingers(soft)
-        xipos = side.data.xipos.copy()
-        wrenches = np.zeros((side.model.nbody, 6))
+        xipos = side.centres.copy()
+        wrenches = np.zeros((xipos.shape[0], 6))
         record = StepRecord(t=self.time, step=self.step_index, applied=wrenches, xipos=xipos)
         timings.exchange += clock.perf_counter() - start
         for soft in self.bodies.values():

@@ -129,7 +129,9 @@ class MujocoSide:
         )
         self._warning_counts = data.warning.number
         self._xfrc = data.xfrc_applied
+        self.centres = data.xipos  # the bodies' centres of mass, the wrenches' reference
         nm = model.nmocap
+        self._has_mocap = nm > 0  # mocap work is skipped for models without mocap bodies
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
         self._mocap_explicit = np.zeros(nm, bool)
         self._mocap_previous = (data.mocap_pos.copy(), data.mocap_quat.copy())
@@ -257,7 +259,7 @@ class MujocoSide:
         position, rotation, angular, linear = frame_motion(
             positions, axes, d.cvel, d.subtree_com, self._roots, ids, bodies
         )
-        if self.model.nmocap:
+        if self._has_mocap:
             for row, body in enumerate(bodies.tolist()):
                 if self._mocap_ancestors[body] >= 0:
                     angular[row], linear[row] = velocity(int(ids[row]))
@@ -311,7 +313,7 @@ class MujocoSide:
         its position since the end of the last step (and stays where it was put); one not
         moved at all has zero velocity.
         """
-        if not self.model.nmocap:
+        if not self._has_mocap:
             return
         d = self.data
         old_pos, old_quat = self._mocap_previous
@@ -323,7 +325,7 @@ class MujocoSide:
 
     def end_step(self) -> None:
         """Forget this step's explicit mocap velocities; remember where mocap bodies are."""
-        if not self.model.nmocap:
+        if not self._has_mocap:
             return
         self._mocap_explicit[:] = False
         self._mocap_previous = (self.data.mocap_pos.copy(), self.data.mocap_quat.copy())
@@ -378,7 +380,7 @@ class MujocoSide:
         """Take `substeps` mj_step calls (moving mocap bodies with an explicit velocity by h [s]
         before each); DivergenceError naming the coupling step if MuJoCo diverges."""
         m, d = self.model, self.data
-        mocap_h = h if m.nmocap else None  # no mocap work for models without mocap bodies
+        mocap_h = h if self._has_mocap else None
         previous = mujoco.get_mju_user_warning()
         mujoco.set_mju_user_warning(self.warnings.append)
         try:
