@@ -739,7 +739,10 @@ def _newton_step(
     kept = np.zeros(k, np.bool_)
     kept[columns] = True
     dropped = np.flatnonzero(~kept)  # the separated contacts' unknowns, in order
-    A = np.empty((m, m))  # C order: rows written and read whole
+    # C order: rows written and read whole. With every contact on and none sliding, A is
+    # Wl itself (read only from here on).
+    whole = m == k and not sliding
+    A = Wl if whole else np.empty((m, m))
     rhs = np.empty(m)
     row = np.empty(k)
     flat_p, flat_y = p.ravel(), y.ravel()
@@ -756,8 +759,9 @@ def _newton_step(
             else:  # a normal row (y_n + rate = 0) or a sticking one (y_t = 0)
                 source = Wl[g]
                 value = flat_y[g] + rate[i] if a == 0 else flat_y[g]
-            for jj in range(m):
-                A[r, jj] = source[columns[jj]]
+            if not whole:
+                for jj in range(m):
+                    A[r, jj] = source[columns[jj]]
             if off_forces:  # separated contacts go to p = 0 exactly
                 known = 0.0
                 for j in dropped:
