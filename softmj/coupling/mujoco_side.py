@@ -372,7 +372,11 @@ class MujocoSide:
         return self._ours.copy()
 
     def set_ctrl(self, actuator: int, value: float) -> None:
-        self.data.ctrl[actuator] = float(finite(value, (), "actuator control"))
+        """Set one control, checked finite (a finite float, as a scenario sets every step,
+        goes straight in)."""
+        if not (isinstance(value, float) and math.isfinite(value)):
+            value = float(finite(value, (), "actuator control"))
+        self.data.ctrl[actuator] = value
 
     # Stepping --------------------------------------------------------------------------------
 

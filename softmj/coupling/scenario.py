@@ -24,6 +24,7 @@ The same scenario has a plain-data form (what scene files hold), a list of dicts
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -323,6 +324,7 @@ class ScenarioRunner:
         self._start_values: dict[str, object] = {}
         self._pending: list[_Armed] = []
         self._t0 = cosim.time
+        self._starts = tuple(self.scenario.starts.tolist())  # bisected every step
 
     def _bind(self) -> None:
         side = self.cosim.mujoco
@@ -377,10 +379,9 @@ class ScenarioRunner:
         """Set controls and fire events for the coupling step starting now."""
         cosim, dt = self.cosim, self.cosim.dt
         t = cosim.time - self._t0
-        starts = self.scenario.starts
+        starts = self._starts
         eps = 1e-9 * dt
-        current = int(np.searchsorted(starts, t + eps, side="right") - 1)
-        current = min(current, len(self.scenario.phases) - 1)
+        current = min(bisect.bisect_right(starts, t + eps) - 1, len(starts) - 1)
         while self._phase < current:
             self._phase += 1
             phase = self.scenario.phases[self._phase]
@@ -400,7 +401,7 @@ class ScenarioRunner:
         self._fire(t, eps)
 
     def _fire(self, t: float, eps: float) -> None:
-        starts = self.scenario.starts
+        starts = self._starts
         keep = []
         for armed in self._pending:
             event = armed.event
