@@ -498,14 +498,28 @@ def test_a_coupled_scene_keeps_an_energy_account(tmp_path):
 
 
 def test_friction_switched_off_makes_every_touched_geom_frictionless(tmp_path):
+    """With friction off, the geoms the contact detection holds have zero friction and the
+    block settling on the table under gravity gets no tangential contact force; with it on,
+    the pair takes the body's 0.9 and friction holds the base against its Poisson spread."""
     text = (SCENES / "push_2d.toml").read_text()
     text = text.replace(
         'geoms = ["finger_tip", "table"]', 'geoms = ["finger_tip", "table"]\nfriction = 0.9'
     )
     for friction, expected in (("true", {0.9}), ("false", {0.0})):
-        spec = load_scene(write(tmp_path, text.replace("gravity = true", f"friction = {friction}")))
+        effects = f"gravity = true\nfriction = {friction}"
+        spec = load_scene(write(tmp_path, text.replace("gravity = true", effects, 1)))
         scene = build(spec, assemble(spec, record=False))
         soft = scene.cosim.bodies["block"]
-        pair = {max(info.friction, soft.spec.friction or 0.0) for info in soft.geoms}
+        pair = {max(info.friction, soft.spec.friction or 0.0) for info in soft.detector.table.geoms}
         assert pair == expected
         assert scene.pipeline.has(Friction, "block") == (friction == "true")
+        for _ in range(200):
+            scene.cosim.step()
+        forces, normals = soft.last_forces, soft.last_candidates.normal
+        normal = np.einsum("ij,ij->i", forces, normals)
+        tangential = np.linalg.norm(forces - normal[:, None] * normals, axis=1)
+        assert normal.sum() > 0.5 * 1100.0 * 0.06 * 0.03 * 0.02 * 9.81  # resting on the table
+        if friction == "true":
+            assert tangential.max() > 1e-3 * normal.max()
+        else:
+            assert tangential.max() <= 1e-12 * normal.max()

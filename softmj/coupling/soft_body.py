@@ -108,18 +108,28 @@ class SoftBody:
             alpha=spec.alpha,
             energy=spec.energy,
         )
-        self.geoms: list[GeomInfo] = side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms)
+        self._side = side
         self.no_multipliers = np.zeros((0, spec.body.dim))  # the grasp forces while none
         self.no_multipliers.setflags(write=False)
         self.boundary = spec.body.mesh.boundary_nodes().astype(np.int64)
-        self.detector = Detector(self.geoms, spec.margin, spec.friction)
-        # detection reads the geoms' motion from MuJoCo's arrays itself (one compiled call)
-        self.reads_frames = self.detector.reads_frames(side)
+        self.use_geoms(side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms))
         self.solver = solver
         self.grasps: dict[int, Grasp] = {}  # by pad geom id; change through attach / detach
         self._holds()
         self.last_candidates = ContactSet.empty(spec.body.dim)
         self.last_forces = np.zeros((0, spec.body.dim))
+
+    @property
+    def geoms(self) -> tuple[GeomInfo, ...]:
+        """The geoms this body may touch (change them with `use_geoms`)."""
+        return self.detector.table.geoms
+
+    def use_geoms(self, geoms: Sequence[GeomInfo]) -> None:
+        """Touch these geoms from now on (e.g. with other frictions): the detector, which
+        holds their kinds, sizes and frictions as arrays, is rebuilt from them."""
+        self.detector = Detector(geoms, self.spec.margin, self.spec.friction)
+        # detection reads the geoms' motion from MuJoCo's arrays itself (one compiled call)
+        self.reads_frames = self.detector.reads_frames(self._side)
 
     def fix(self, *args, **kwargs) -> None:
         self.sim.fix(*args, **kwargs)

@@ -201,7 +201,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
         soft = cosim.bodies[body_spec.name]
         if not pipeline.has(Friction, body_spec.name):
             # Frictionless contact: the body sees its geoms with a zero coefficient.
-            soft.geoms = [replace(info, friction=0.0) for info in soft.geoms]
+            soft.use_geoms([replace(info, friction=0.0) for info in soft.geoms])
         _constrain(soft.sim, body_spec, spec.source)
         bodies[body_spec.name] = SoftRuntime(
             body_spec.name, body_spec, soft.spec.body, soft.sim, soft.placement
