@@ -32,6 +32,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -156,9 +157,8 @@ class ContactSet:
         return int(self.normal.shape[1])
 
 
-@dataclass(frozen=True)
-class ContactResult:
-    """Solved contact forces of one step.
+class ContactResult(NamedTuple):
+    """Solved contact forces of one step (a named tuple: one is made every contact step).
 
     Attributes:
         contacts: the contacts solved.

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -298,9 +299,9 @@ class _Responses:
         self.used = used + count
 
 
-@dataclass(frozen=True)
-class StepContext:
-    """What a contact solver sees inside an implicit step.
+class StepContext(NamedTuple):
+    """What a contact solver sees inside an implicit step (a named tuple: one is made every
+    contact step).
 
     Attributes:
         t0, dt: the step [s]; theta: the integrator's theta.
