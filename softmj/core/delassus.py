@@ -14,8 +14,11 @@ y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
   with the right statuses one step is exact (in 2D, or when nothing slides in 3D). A
   solve of a persistent contact set starts from the statuses the last one ended with, and
   the factor of the last Newton matrix is kept (`factor_memo`): a matrix for the same
-  contacts and statuses, which moves only with the contact frames, is solved on it by
-  iterative refinement instead of being factored again.
+  contacts and statuses, which moves with the contact frames (and in 3D the sliding
+  directions), is solved on it by iterative refinement while that costs less than
+  factoring it again. The matrix is built in C order, and the factor's triangles are kept
+  as two lower triangular C-order matrices, so the refinement's residuals and triangular
+  solves are contiguous, vectorized dot products.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
