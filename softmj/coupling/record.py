@@ -241,8 +241,9 @@ def action_reaction_mismatch(record: StepRecord) -> float:
     against minus the sum of all xfrc_applied forces. Each term is
     |received + applied| / |received| (absolute [N] when nothing was received).
 
-    In numpy, apart from the exchange's compiled wrench pass (an independent recomputation),
-    with the cross products written out by components: the examples call this every step.
+    Computed in numpy, independently of the exchange's compiled wrench pass, with the cross
+    products written out by components (np.cross's overhead was most of the cost, and the
+    examples check every step).
     """
     if record.xfrc is None or record.xipos is None:
         return 0.0

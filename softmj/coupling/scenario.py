@@ -281,8 +281,7 @@ class Scenario:
 
     @cached_property
     def starts(self) -> np.ndarray:
-        """Start time of each phase [s], shape (n_phases,), read-only (computed once: a
-        runner reads it every step)."""
+        """Start time of each phase [s], shape (n_phases,), read-only (computed once)."""
         starts = np.concatenate([[0.0], np.cumsum([p.duration for p in self.phases])[:-1]])
         starts.setflags(write=False)
         return starts

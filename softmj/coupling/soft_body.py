@@ -126,7 +126,9 @@ class SoftBody:
 
     def use_geoms(self, geoms: Sequence[GeomInfo]) -> None:
         """Touch these geoms from now on (e.g. with other frictions): the detector, which
-        holds their kinds, sizes and frictions as arrays, is rebuilt from them."""
+        holds their kinds, sizes and frictions as arrays, is rebuilt from them. Once a step
+        has run, keep their order: contacts and the solver's warm start name a geom by its
+        position in the list."""
         self.detector = Detector(geoms, self.spec.margin, self.spec.friction)
         # detection reads the geoms' motion from MuJoCo's arrays itself (one compiled call)
         self.reads_frames = self.detector.reads_frames(self._side)
