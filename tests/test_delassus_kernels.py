@@ -249,27 +249,37 @@ def test_newton_solves_factor_anew_with_cholesky_or_lu_and_match_numpy() -> None
             assert memo[0][:2].tolist() == [m, kind]
 
 
-def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -> None:
-    """A factor kept for the same key serves the same matrix (exact to round-off) and a
-    matrix moved a little (iterative refinement to a backward error below 1e-13) without
-    being factored again; a matrix moved far, or another key, is factored anew. Checked
-    against np.linalg.solve, and by whether the kept factor changed."""
-    rng = np.random.default_rng(5)
-    m = 40
+def _factored_spd(m: int, seed: int):
+    """A random SPD matrix A (m, m), a right-hand side, a key and a memo holding A's factor
+    (made by one solve), and a random perturbation direction E."""
+    rng = np.random.default_rng(seed)
     B = rng.standard_normal((m, m))
     A = B @ B.T + m * np.eye(m)
     b = rng.standard_normal(m)
     key = np.arange(m, dtype=np.int64)
     memo = delassus.factor_memo(m)
     _solved(A, b, True, key, memo)
+    return A, b, key, memo, rng.standard_normal((m, m))
+
+
+def _assert_solved_to_backward_error(A: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x solves A x = b as np.linalg.solve does, to the memo's backward error."""
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10, atol=1e-13)
+    residual = np.abs(b - A @ x).max()
+    scale = np.abs(A).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
+    assert residual <= delassus.LAGGED_BACKWARD_ERROR * scale
+
+
+def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -> None:
+    """A factor kept for the same key serves the same matrix (exact to round-off) and a
+    matrix moved a little (iterative refinement to a backward error below 1e-13) without
+    being factored again; a matrix moved far, or another key, is factored anew. Checked
+    against np.linalg.solve, and by whether the kept factor changed."""
+    m = 40
+    A, b, key, memo, E = _factored_spd(m, seed=5)
     factor = memo[2].copy()
-    E = rng.standard_normal((m, m))
     for moved in (A, A + 1e-8 * (E + E.T), A + 1e-3 * (E + E.T)):
-        x = _solved(moved, b, True, key, memo)
-        np.testing.assert_allclose(x, np.linalg.solve(moved, b), rtol=1e-10, atol=1e-13)
-        residual = np.abs(b - moved @ x).max()
-        scale = np.abs(moved).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
-        assert residual <= delassus.LAGGED_BACKWARD_ERROR * scale
+        _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
         np.testing.assert_array_equal(memo[2], factor)  # no new factor: refined on the old
     far = A + 0.5 * m * np.eye(m)
     np.testing.assert_allclose(_solved(far, b, True, key, memo), np.linalg.solve(far, b))
@@ -285,25 +295,14 @@ def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_ne
     rate, the spectral radius of I - A0^-1 A, computed with numpy) is still solved on the
     kept factor when the corrections this takes are fewer than m / 8 (cheaper than factoring
     anew), to the same backward error; one moved past LAGGED_RATE is factored anew."""
-    rng = np.random.default_rng(11)
     m = 96
-    B = rng.standard_normal((m, m))
-    A = B @ B.T + m * np.eye(m)
-    b = rng.standard_normal(m)
-    key = np.arange(m, dtype=np.int64)
-    memo = delassus.factor_memo(m)
-    _solved(A, b, True, key, memo)
+    A, b, key, memo, E = _factored_spd(m, seed=11)
     factor = memo[2].copy()
-    E = rng.standard_normal((m, m))
     for scale, refined in ((0.6, True), (6.0, False)):
         moved = A + scale * (E + E.T)
         rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
         assert (0.1 < rate < delassus.LAGGED_RATE) if refined else rate > delassus.LAGGED_RATE
-        x = _solved(moved, b, True, key, memo)
-        np.testing.assert_allclose(x, np.linalg.solve(moved, b), rtol=1e-10, atol=1e-13)
-        residual = np.abs(b - moved @ x).max()
-        bound = np.abs(moved).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
-        assert residual <= delassus.LAGGED_BACKWARD_ERROR * bound
+        _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
         assert np.array_equal(memo[2], factor) == refined
 
 
