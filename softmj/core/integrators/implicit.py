@@ -132,8 +132,8 @@ class _Factored:
             if self.free.size:
                 w[self.free] += self.factor.solve(rhs[self.free])
             return
-        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
-        _add_rows(w, cache.rows, slots, force[dofs])
+        self.response_slots(dofs, hth)  # solves the missing rows into the cache
+        _add_cached_rows(w, cache.rows, cache.slot, force, ROWS_COMBINED_UP_TO)
 
     def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """The block of `response` on its own DOFs, shape (len(dofs), len(dofs)), read-only:
@@ -147,15 +147,6 @@ class _Factored:
         block.setflags(write=False)
         cache.block_dofs, cache.block = dofs.copy(), block
         return block
-
-
-@numba.njit(cache=True)
-def _add_rows(w: np.ndarray, rows: np.ndarray, slots: np.ndarray, forces: np.ndarray) -> None:
-    """w += sum_j forces[j] rows[slots[j]], in place (no gathered copy of the rows)."""
-    for j in range(slots.size):
-        f, row = forces[j], rows[slots[j]]
-        for i in range(w.size):
-            w[i] += f * row[i]
 
 
 @numba.njit(cache=True)
