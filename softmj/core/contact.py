@@ -271,8 +271,8 @@ def _solved(
     dim) floats, the contacts' statuses in the last solve (c,) (softmj.core.delassus.UNKNOWN
     if not known; overwritten with the new ones) and the options (cap on the push-out speed
     [m/s], rtol, max_iterations, newton_every, a memo of room c dim)."""
-    c = contacts.size
-    if c and contacts.dim != dim:
+    c = contacts.nodes.size
+    if c and contacts.normal.shape[1] != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
     cap, rtol, max_iterations, newton_every, memo = options
     if c:
@@ -349,13 +349,14 @@ class ContactSolver:
         return dict(zip(pairs, self._forces[on], strict=True))
 
     def solve(self, context: StepContext, contacts: ContactSet, dim: int) -> ContactResult:
+        c = contacts.nodes.size
         keys, warm, dofs = _warm_start(
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
-        if warm is not self._forces or self._statuses.size != contacts.size:
-            self._statuses = np.full(contacts.size, UNKNOWN, np.int64)  # other contacts
-        if self._memo[1].size < contacts.size * dim:  # room to spare: contact sets vary
-            self._memo = factor_memo(2 * contacts.size * dim)
+        if warm is not self._forces or self._statuses.size != c:
+            self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
+        if self._memo[1].size < c * dim:  # room to spare: contact sets vary
+            self._memo = factor_memo(2 * c * dim)
         options = (self._cap, self.rtol, self.max_iterations, DEFAULT_NEWTON_EVERY, self._memo)
         result = _solved(context, contacts, dim, dofs, warm, True, self._statuses, options)
         # Contacts that carried no force are kept with zero: the same as forgetting them.

@@ -284,21 +284,15 @@ class CoSimulation:
         side, dt, timings = self.mujoco, self.dt, self.timings
         start = clock.perf_counter()
         side.begin_step(dt)
-        states: dict[str, GeomStates | None] = {}
-        for soft in self.bodies.values():
-            reads = soft.reads_frames
-            states[soft.name] = None if reads else self._geom_states(soft.detector.table)
-            if soft.grasps:
-                self._move_fingers(soft)
         xipos = side.centres.copy()
         wrenches = np.zeros((xipos.shape[0], 6))
         record = StepRecord(t=self.time, step=self.step_index, applied=wrenches, xipos=xipos)
         timings.exchange += clock.perf_counter() - start
-        for soft in self.bodies.values():
-            body_step = self._soft_step(soft, states[soft.name], xipos)
+        for name, soft in self.bodies.items():
+            body_step = self._soft_step(soft, xipos)
             start = clock.perf_counter()
             wrenches -= body_step.received
-            record.bodies[soft.name] = body_step
+            record.bodies[name] = body_step
             timings.exchange += clock.perf_counter() - start
         start = clock.perf_counter()
         side.write_wrenches(wrenches, self.step_index)
@@ -315,17 +309,21 @@ class CoSimulation:
             self.records.append(record)
         return record
 
-    def _soft_step(self, soft: SoftBody, states: GeomStates | None, xipos: np.ndarray) -> BodyStep:
-        """One body's soft step; `states` are its geoms' poses and velocities, None where the
-        detector reads them from MuJoCo itself (`SoftBody.reads_frames`)."""
-        dim, timings = soft.dim, self.timings
+    def _soft_step(self, soft: SoftBody, xipos: np.ndarray) -> BodyStep:
+        """One body's soft step: its grasps take their fingers' motion, its contacts are
+        detected (from MuJoCo's arrays where `SoftBody.reads_frames`, else from the geoms'
+        states) and solved inside the step, and its exchange with MuJoCo is summed. Nothing
+        MuJoCo holds changes here: the bodies may step in any order."""
+        timings = self.timings
         start = clock.perf_counter()
+        if soft.grasps:
+            self._move_fingers(soft)
         state = soft.state
-        velocities = state.v.reshape(-1, dim)
-        if states is None:
+        velocities = state.v.reshape(soft.node_shape)
+        if soft.reads_frames:
             candidates = soft.detector.find_in_frames(
                 soft.placement,
-                soft.spec.body.mesh.points,
+                soft.rest,
                 state.u,
                 velocities,
                 soft.free_boundary,
@@ -338,7 +336,7 @@ class CoSimulation:
                 state.positions(soft.spec.body),
                 velocities,
                 soft.free_boundary,
-                states,
+                self._geom_states(soft.detector.table),
                 self.dt,
             )
         detected = clock.perf_counter()
@@ -346,19 +344,20 @@ class CoSimulation:
 
         def contact(context: StepContext) -> np.ndarray:
             soft.check_free(context)
-            solved.append(soft.solver.solve(context, candidates, dim))
+            solved.append(soft.solver.solve(context, candidates, soft.dim))
             return solved[0].force
 
-        if not candidates.size:
+        in_contact = candidates.nodes.size > 0
+        if not in_contact:
             soft.solver.reset()
         try:
-            soft.sim.step(contact=contact if candidates.size else None)
+            soft.sim.step(contact=contact if in_contact else None)
         except DivergenceError as error:
             raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
         if solved:
             forces, nodal = solved[0].forces, solved[0].force
         else:
-            forces, nodal = np.zeros((0, dim)), np.zeros(soft.spec.body.n_dofs)
+            forces, nodal = soft.no_forces, soft.no_nodal_force
         solved_at = clock.perf_counter()
         soft.last_candidates, soft.last_forces = candidates, forces
         step = body_step(soft, candidates, forces, nodal, xipos, self.record_state)

@@ -279,10 +279,10 @@ def _relative(received: np.ndarray, applied: np.ndarray) -> np.ndarray:
 class Timings:
     """Accumulated wall time [s] per part of the coupling step."""
 
-    mujoco: float = 0.0
-    detect: float = 0.0
-    solve: float = 0.0
-    exchange: float = 0.0
+    mujoco: float = 0.0  # the MuJoCo steps
+    detect: float = 0.0  # reading the geoms' and grasping fingers' motion, and detection
+    solve: float = 0.0  # the soft steps with their contact solves
+    exchange: float = 0.0  # the wrenches, their writing to MuJoCo, the records
     steps: int = 0
 
     def per_step_ms(self) -> dict[str, float]:

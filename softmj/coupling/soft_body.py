@@ -109,8 +109,15 @@ class SoftBody:
             energy=spec.energy,
         )
         self._side = side
-        self.no_multipliers = np.zeros((0, spec.body.dim))  # the grasp forces while none
-        self.no_multipliers.setflags(write=False)
+        dim = spec.body.dim
+        self.dim = dim
+        self.rest = spec.body.mesh.points  # rest node positions (n, dim), core frame
+        self.node_shape = (-1, dim)  # a DOF vector as (n, dim)
+        # what a step without contacts or grasps reports: read-only, shared by the steps
+        self.no_multipliers, self.no_forces = np.zeros((0, dim)), np.zeros((0, dim))
+        self.no_nodal_force = np.zeros(spec.body.n_dofs)
+        for array in (self.no_multipliers, self.no_forces, self.no_nodal_force):
+            array.setflags(write=False)
         self.boundary = spec.body.mesh.boundary_nodes().astype(np.int64)
         self.use_geoms(side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms))
         self.solver = solver
@@ -148,10 +155,6 @@ class SoftBody:
     @property
     def state(self) -> State:
         return self.sim.state
-
-    @property
-    def dim(self) -> int:
-        return self.spec.body.dim
 
     def positions(self) -> np.ndarray:
         """Current node positions in the core frame [m], shape (n_nodes, dim)."""

@@ -451,10 +451,10 @@ class Implicit:
                 lambda dofs: fac.delassus(dofs, hth),
             )
             contact_force = np.ascontiguousarray(contact(context), dtype=float)
-            if contact_force.shape != (body.n_dofs,):
+            if contact_force.shape != w.shape:
                 raise SolverError(
                     f"the contact callback returned forces of shape {contact_force.shape}, "
-                    f"body {body.name!r} needs ({body.n_dofs},)"
+                    f"body {body.name!r} needs {w.shape}"
                 )
             fac.add_response(w, contact_force, hth)
         if fac.fixed.size:
