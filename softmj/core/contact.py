@@ -125,16 +125,15 @@ class ContactSet:
         builds them from finite poses and states (int64 nodes and obstacles, float64 unit
         normals): taken as they are, without the constructor's checks and copies."""
         contacts = object.__new__(cls)
-        set_ = object.__setattr__
-        for name, value in (
-            ("nodes", nodes),
-            ("normal", normal),
-            ("gap", gap),
-            ("obstacle_velocity", obstacle_velocity),
-            ("friction", friction),
-            ("obstacle", obstacle),
-        ):
-            set_(contacts, name, value)
+        # a frozen dataclass keeps its fields in __dict__: set them all in one call
+        contacts.__dict__.update(
+            nodes=nodes,
+            normal=normal,
+            gap=gap,
+            obstacle_velocity=obstacle_velocity,
+            friction=friction,
+            obstacle=obstacle,
+        )
         return contacts
 
     @classmethod
@@ -326,6 +325,7 @@ class ContactSolver:
     _nodes: np.ndarray
     _obstacles: np.ndarray
     _memo: tuple[np.ndarray, ...]
+    _options: tuple  # _solved's options, with _memo
     _statuses: np.ndarray
 
     def __init__(
@@ -334,11 +334,25 @@ class ContactSolver:
         max_iterations: int = DEFAULT_MAX_ITERATIONS,
         max_push_out_speed: float | None = None,
     ) -> None:
-        self.rtol = positive(rtol, "rtol", CouplingError)
-        self.max_iterations = int(max_iterations)
-        self.max_push_out_speed = max_push_out_speed
+        self._rtol = positive(rtol, "rtol", CouplingError)
+        self._max_iterations = int(max_iterations)
+        self._max_push_out_speed = max_push_out_speed
         self._cap = _push_out_cap(max_push_out_speed)
+        self._use_memo(_NO_MEMO)
         self.reset()
+
+    # The options are fixed when the solver is made: each solve passes them on as one tuple.
+    @property
+    def rtol(self) -> float:
+        return self._rtol
+
+    @property
+    def max_iterations(self) -> int:
+        return self._max_iterations
+
+    @property
+    def max_push_out_speed(self) -> float | None:
+        return self._max_push_out_speed
 
     @property
     def cache(self) -> dict[tuple[int, int], np.ndarray]:
@@ -356,9 +370,8 @@ class ContactSolver:
         if warm is not self._forces or self._statuses.size != c:
             self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
         if self._memo[1].size < c * dim:  # room to spare: contact sets vary
-            self._memo = factor_memo(2 * c * dim)
-        options = (self._cap, self.rtol, self.max_iterations, DEFAULT_NEWTON_EVERY, self._memo)
-        result = _solved(context, contacts, dim, dofs, warm, True, self._statuses, options)
+            self._use_memo(factor_memo(2 * c * dim))
+        result = _solved(context, contacts, dim, dofs, warm, True, self._statuses, self._options)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
@@ -369,7 +382,13 @@ class ContactSolver:
         contact resets every step)."""
         self._keys_last = self._nodes = self._obstacles = self._statuses = _NO_INTS
         self._forces = _NO_FORCES
-        self._memo = _NO_MEMO
+        if self._memo is not _NO_MEMO:
+            self._use_memo(_NO_MEMO)
+
+    def _use_memo(self, memo: tuple[np.ndarray, ...]) -> None:
+        """Keep the Newton factor in `memo`, with the solve's options (made once per memo)."""
+        self._memo = memo
+        self._options = (self._cap, self._rtol, self._max_iterations, DEFAULT_NEWTON_EVERY, memo)
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:

@@ -135,7 +135,8 @@ class MujocoSide:
         self._mocap_velocity = np.zeros((nm, 6))  # [angular, linear] per mocap body
         self._mocap_explicit = np.zeros(nm, bool)
         self._mocap_previous = (data.mocap_pos.copy(), data.mocap_quat.copy())
-        self.warnings: list[str] = []
+        self.warnings: list[str] = []  # MuJoCo's messages during a step, logged after it
+        self._warn = self.warnings.append
 
     # Names and geoms -------------------------------------------------------------------------
 
@@ -384,16 +385,19 @@ class MujocoSide:
         """Take `substeps` mj_step calls (moving mocap bodies with an explicit velocity by h [s]
         before each); DivergenceError naming the coupling step if MuJoCo diverges."""
         m, d = self.model, self.data
+        qpos, qvel = self._state
+        counts = self._warning_counts
         mocap_h = h if self._has_mocap else None
         previous = mujoco.get_mju_user_warning()
-        mujoco.set_mju_user_warning(self.warnings.append)
+        mujoco.set_mju_user_warning(self._warn)
         try:
             for sub in range(substeps):
                 if mocap_h is not None:
                     self.advance_mocap(mocap_h)
                 t_before = d.time
                 mujoco.mj_step(m, d)
-                self._check(step, sub, t_before)
+                if not _settled(qpos, qvel, counts, _DIVERGENCE_INDEX) or d.time < t_before:
+                    self._diverged(step, sub, t_before)
             self.end_step()
         finally:
             mujoco.set_mju_user_warning(previous)
@@ -402,11 +406,11 @@ class MujocoSide:
                     logger.warning("MuJoCo: %s", message)
                 self.warnings.clear()
 
-    def _check(self, step: int, sub: int, t_before: float) -> None:
+    def _diverged(self, step: int, sub: int, t_before: float) -> None:
+        """DivergenceError naming what went wrong in substep `sub` of coupling step `step`
+        (non-finite state, a divergence warning, time going back), if anything did."""
         d, m = self.data, self.model
         qpos, qvel = self._state
-        if _settled(qpos, qvel, self._warning_counts, _DIVERGENCE_INDEX) and d.time >= t_before:
-            return
         finite = bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
         problems = []
         for warning in _DIVERGENCE_WARNINGS:

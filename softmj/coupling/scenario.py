@@ -320,7 +320,8 @@ class ScenarioRunner:
         self.cosim, self.scenario = cosim, scenario
         self._bind()
         self._phase = -1
-        self._start_values: dict[str, object] = {}
+        self._plan: list[tuple[str, int, object, object]] = []  # the phase's targets
+        self._weight: Callable[[float], float] = INTERPOLATIONS["linear"][0]
         self._pending: list[_Armed] = []
         self._t0 = cosim.time
         self._starts = tuple(self.scenario.starts.tolist())  # bisected every step
@@ -365,14 +366,21 @@ class ScenarioRunner:
             return float(d.ctrl[index])
         return d.mocap_pos[self.cosim.mujoco.model.body_mocapid[index]].copy()
 
-    def _value(self, name: str, phase: Phase, s: float) -> object:
-        start, end = self._start_values[name], phase.targets[name]
-        w = weight(phase.interpolation, s)
-        return (
-            start + w * (np.asarray(end) - start)
-            if isinstance(end, np.ndarray)
-            else (start + w * (end - start))
-        )
+    def _enter(self, index: int) -> None:
+        """Start phase `index`: its targets move from the values they have now; its events
+        are armed. The targets' plan (kind, MuJoCo id, start, end) is made here, once."""
+        phase = self.scenario.phases[index]
+        self._phase = index
+        self._weight = INTERPOLATIONS[phase.interpolation][0]
+        self._plan = [
+            (*self._kind[name], self._current(name), end) for name, end in phase.targets.items()
+        ]
+        self._pending.extend(_Armed(e, index) for e in phase.events)
+
+    def _value(self, start: object, end: object, s: float) -> object:
+        """The target at phase fraction s (clipped to [0, 1])."""
+        w = self._weight(min(max(s, 0.0), 1.0))
+        return start + w * (end - start)
 
     def apply(self) -> None:
         """Set controls and fire events for the coupling step starting now."""
@@ -382,22 +390,19 @@ class ScenarioRunner:
         eps = 1e-9 * dt
         current = min(bisect.bisect_right(starts, t + eps) - 1, len(starts) - 1)
         while self._phase < current:
-            self._phase += 1
-            phase = self.scenario.phases[self._phase]
-            self._start_values = {n: self._current(n) for n in phase.targets}
-            self._pending.extend(_Armed(e, self._phase) for e in phase.events)
-        phase = self.scenario.phases[self._phase]
+            self._enter(self._phase + 1)
+        duration = self.scenario.phases[self._phase].duration
         local = t - starts[self._phase]
-        for name in phase.targets:
-            kind, index = self._kind[name]
+        side = cosim.mujoco
+        for kind, index, start, end in self._plan:
             if kind == "actuator":
-                value = self._value(name, phase, (local + dt) / phase.duration)
-                cosim.mujoco.set_ctrl(index, value)
+                side.set_ctrl(index, self._value(start, end, (local + dt) / duration))
             else:
-                now = self._value(name, phase, local / phase.duration)
-                then = self._value(name, phase, (local + dt) / phase.duration)
-                cosim.mujoco.set_mocap(index, now, velocity=(then - now) / dt)
-        self._fire(t, eps)
+                now = self._value(start, end, local / duration)
+                then = self._value(start, end, (local + dt) / duration)
+                side.set_mocap(index, now, velocity=(then - now) / dt)
+        if self._pending:
+            self._fire(t, eps)
 
     def _fire(self, t: float, eps: float) -> None:
         starts = self._starts
