@@ -80,40 +80,48 @@ def test_rotation_about_matches_scipy_rotation_vectors() -> None:
 @pytest.mark.parametrize("dim", [2, 3])
 def test_grasp_target_follows_the_finger_pose_predicted_from_its_velocity(dim: int) -> None:
     """A grasped node's target h after the step start is where its finger-frame anchor q
-    goes if the finger keeps its velocity and angular velocity, p + v h + exp([w] h) R q,
+    goes if its finger keeps its velocity and angular velocity, p + v h + exp([w] h) R q,
     taken to core coordinates, minus the node's rest position; the rotation from scipy's
-    Rotation.from_rotvec."""
+    Rotation.from_rotvec. Two pads on two fingers: each node follows its own finger."""
     from scipy.spatial.transform import Rotation
 
-    from softmj.coupling.grasp import FingerMotion, Grasp
+    from softmj.coupling.grasp import Grasp, Grip
 
     rng = np.random.default_rng(3)
     if dim == 2:
         placement = Placement.planar(x=0.1, z=0.02, angle=0.3)
-        angular = np.array([0.0, 1.5, 0.0])  # about world y: the finger stays in the plane
+        angular = np.array([[0.0, 1.5, 0.0], [0.0, -0.7, 0.0]])  # about y: in the plane
     else:
         placement = Placement(
             dim=3, position=np.array([0.1, -0.2, 0.3]), rotation=rotation_about([1, 1, 0], 0.4)
         )
-        angular = np.array([0.5, -1.0, 2.0])
-    motion = FingerMotion(
-        t=0.2,
-        position=np.array([0.05, 0.0, 0.1]),
-        rotation=Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix(),
-        linear=np.array([0.2, 0.0, -0.1]),
-        angular=angular,
-    )
-    rest = 0.01 * rng.standard_normal((4, dim))
-    anchors = 0.01 * rng.standard_normal((4, 3))
+        angular = np.array([[0.5, -1.0, 2.0], [-0.3, 0.2, 0.0]])
+    position = np.array([[0.05, 0.0, 0.1], [-0.02, 0.0, 0.12]])
+    rotation = Rotation.from_rotvec([[0.3, -0.2, 0.1], [0.0, 0.4, 0.0]]).as_matrix()
+    linear = np.array([[0.2, 0.0, -0.1], [-0.1, 0.0, 0.3]])
+    rest = 0.01 * rng.standard_normal((7, dim))
+    anchors = 0.01 * rng.standard_normal((7, 3))
     if dim == 2:
         anchors[:, 1] = 0.0  # anchors in the plane of the body
-    grasp = Grasp("g", geom=0, body=1, nodes=np.arange(4), anchors=anchors, motion=motion)
-    constraint = grasp.constraint(placement, rest, start=0.0)
+    # pad geoms 4 and 5 on finger bodies 2 and 1: nodes 0-3 on the first, 4-6 on the second
+    grasps = [
+        Grasp(geom=4, body=2, nodes=np.arange(4), anchors=anchors[:4]),
+        Grasp(geom=5, body=1, nodes=np.arange(4, 7), anchors=anchors[4:]),
+    ]
+    grip = Grip("g", grasps, placement, rest)
+    finger = [list(grip.fingers).index(b) for b in (2, 1)]  # each grasp's row of the motion
+    grip.move(0.2, position[finger], rotation[finger], linear[finger], angular[finger])
+    constraint = grip.constraint(start=0.0)
     h = 3e-3
-    rotation = Rotation.from_rotvec(angular * h).as_matrix() @ motion.rotation
-    world = motion.position + h * motion.linear + anchors @ rotation.T
-    expected = placement.to_body(world) - rest
-    np.testing.assert_allclose(constraint.target(0.2 + h, dim), expected.ravel(), atol=1e-15)
+    expected = []
+    for i, nodes in enumerate((slice(0, 4), slice(4, 7))):
+        turned = Rotation.from_rotvec(angular[i] * h).as_matrix() @ rotation[i]
+        world = position[i] + h * linear[i] + anchors[nodes] @ turned.T
+        expected.append(placement.to_body(world) - rest[nodes])
+    np.testing.assert_allclose(
+        constraint.target(0.2 + h, dim), np.concatenate(expected).ravel(), atol=1e-15
+    )
+    assert grip.geoms.tolist() == [4] * 4 + [5] * 3 and grip.bodies.tolist() == [2] * 4 + [1] * 3
 
 
 # Action = reaction ----------------------------------------------------------------------------

@@ -32,7 +32,7 @@ from softmj.core.contact import ContactResult, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.coupling.detect import GeomStates, GeomTable, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
-from softmj.coupling.grasp import FingerMotion, Grasp, anchor
+from softmj.coupling.grasp import Grasp, anchor
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, lookup, names
 from softmj.coupling.record import BodyStep, StepRecord, Timings
 from softmj.coupling.soft_body import DEFAULT_MARGIN, SoftBody, SoftBodySpec
@@ -175,22 +175,6 @@ class CoSimulation:
 
     # Grasps ----------------------------------------------------------------------------------
 
-    def _move_fingers(self, soft: SoftBody) -> None:
-        """Give each grasp of `soft` its finger's pose and velocity now (one compiled pass)."""
-        position, rotation, angular, linear = self.mujoco.body_motion(soft.fingers)
-        for i, grasp in enumerate(soft.grasps.values()):
-            grasp.motion.move(self.time, position[i], rotation[i], linear[i], angular[i])
-
-    def _motions(self, bodies: Sequence[int]) -> list[FingerMotion]:
-        """The poses and velocities of these finger bodies now (one compiled pass)."""
-        position, rotation, angular, linear = self.mujoco.body_motion(
-            np.asarray(bodies, dtype=np.int64)
-        )
-        return [
-            FingerMotion(self.time, position[i], rotation[i], linear[i], angular[i])
-            for i in range(len(bodies))
-        ]
-
     def grasp(self, geoms: Sequence[str], bodies: Sequence[str] | None = None) -> dict[str, int]:
         """Attach the nodes touching each pad geom to the pad's body; returns nodes per geom."""
         if isinstance(geoms, str):
@@ -207,14 +191,9 @@ class CoSimulation:
                 attached[geom_name] = attached.get(geom_name, 0) + int(nodes.size)
                 if nodes.size == 0:
                     continue
-                motion = self._motions([finger])[0]
-                anchors = anchor(soft.placement, soft.positions()[nodes], motion)
-                grasp = Grasp(f"grasp:{geom_name}", g, finger, nodes, anchors, motion)
-                rest = soft.spec.body.mesh.points
-                soft.sim.add_constraint(
-                    grasp.name, grasp.constraint(soft.placement, rest, start=self.time)
-                )
-                soft.attach(grasp)
+                position, rotation = side.data.xpos[finger], side.data.xmat[finger].reshape(3, 3)
+                anchors = anchor(soft.placement, soft.positions()[nodes], position, rotation)
+                soft.attach(Grasp(g, finger, nodes, anchors), self.time)
         return attached
 
     def _touching(self, soft: SoftBody, g: int) -> np.ndarray:
@@ -250,9 +229,7 @@ class CoSimulation:
         for geom_name in geoms:
             g = self.mujoco.id("geom", geom_name)
             for soft in self._selected(bodies):
-                grasp = soft.detach(g)
-                if grasp is not None:
-                    soft.sim.release(grasp.name)
+                soft.detach(g, self.time)
 
     def contact_force(self, geom: str, bodies: Sequence[str] | None = None) -> float:
         """Magnitude of the last step's total force [N] between a geom and the soft bodies
@@ -280,30 +257,32 @@ class CoSimulation:
         return GeomStates(position, rotation, linear, angular)
 
     def step(self) -> StepRecord:
-        """One coupling step (see the module docstring)."""
+        """One coupling step (see the module docstring).
+
+        Timed in parts (`Timings`): the bodies' soft steps time their detection and solve,
+        MuJoCo's steps are timed here, and the exchange is the rest of the step.
+        """
         side, dt, timings = self.mujoco, self.dt, self.timings
         start = clock.perf_counter()
+        detect, solve = timings.detect, timings.solve
         side.begin_step(dt)
         xipos = side.centres.copy()
         wrenches = np.zeros((xipos.shape[0], 6))
         record = StepRecord(t=self.time, step=self.step_index, applied=wrenches, xipos=xipos)
-        timings.exchange += clock.perf_counter() - start
         for name, soft in self.bodies.items():
             body_step = self._soft_step(soft, xipos)
-            start = clock.perf_counter()
             wrenches -= body_step.received
             record.bodies[name] = body_step
-            timings.exchange += clock.perf_counter() - start
-        start = clock.perf_counter()
         side.write_wrenches(wrenches, self.step_index)
         record.xfrc = side.data.xfrc_applied.copy()
         middle = clock.perf_counter()
         side.step(self.substeps, self.step_index, h=dt / self.substeps)
-        timings.exchange += middle - start
-        timings.mujoco += clock.perf_counter() - middle
+        end = clock.perf_counter()
+        timings.mujoco += end - middle
+        timings.exchange += (middle - start) - (timings.detect - detect) - (timings.solve - solve)
+        timings.steps += 1
         self.time += dt
         self.step_index += 1
-        timings.steps += 1
         self._last = record
         if self.record:
             self.records.append(record)
@@ -314,10 +293,8 @@ class CoSimulation:
         detected (from MuJoCo's arrays where `SoftBody.reads_frames`, else from the geoms'
         states) and solved inside the step, and its exchange with MuJoCo is summed. Nothing
         MuJoCo holds changes here: the bodies may step in any order."""
-        timings = self.timings
         start = clock.perf_counter()
-        if soft.grasps:
-            self._move_fingers(soft)
+        soft.move_fingers(self.time)
         state = soft.state
         velocities = state.v.reshape(soft.node_shape)
         if soft.reads_frames:
@@ -358,13 +335,11 @@ class CoSimulation:
             forces, nodal = solved[0].forces, solved[0].force
         else:
             forces, nodal = soft.no_forces, soft.no_nodal_force
-        solved_at = clock.perf_counter()
-        soft.last_candidates, soft.last_forces = candidates, forces
-        step = body_step(soft, candidates, forces, nodal, xipos, self.record_state)
+        timings = self.timings
+        timings.solve += clock.perf_counter() - detected
         timings.detect += detected - start
-        timings.solve += solved_at - detected
-        timings.exchange += clock.perf_counter() - solved_at
-        return step
+        soft.last_candidates, soft.last_forces = candidates, forces
+        return body_step(soft, candidates, forces, nodal, xipos, self.record_state)
 
     def run(self, until: float, observe: Callable[[CoSimulation], None] | None = None) -> None:
         """Step until time `until` [s] (controls as they are; see ScenarioRunner for scripts)."""

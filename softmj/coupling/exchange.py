@@ -16,7 +16,7 @@ import numpy as np
 
 from softmj.core.contact import ContactSet
 from softmj.coupling.record import BodyStep, carrying, to_world
-from softmj.coupling.soft_body import SoftBody, held_arrays
+from softmj.coupling.soft_body import SoftBody
 from softmj.errors import DivergenceError
 
 
@@ -132,15 +132,10 @@ def body_step(
 def _held(
     soft: SoftBody, multipliers: dict[str, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The held nodes, their multipliers (h, dim), pad geoms and finger bodies, of the grasps
-    whose constraint was active in the step (the arrays SoftBody keeps when all were)."""
-    if not soft.grasps:
-        return soft.held, soft.no_multipliers, soft.held_geoms, soft.held_bodies
-    dim = soft.dim
-    active = [grasp for grasp in soft.grasps.values() if grasp.name in multipliers]
-    values = [multipliers[grasp.name] for grasp in active]
-    forces = np.concatenate(values).reshape(-1, dim) if values else np.zeros((0, dim))
-    if len(active) == len(soft.grasps):
-        return soft.held, forces, soft.held_geoms, soft.held_bodies
-    nodes, geoms, bodies = held_arrays(active)
-    return nodes, forces, geoms, bodies
+    """The held nodes, their multipliers (h, dim), pad geoms and finger bodies, of the grip
+    if its constraint was active in the step (empty arrays otherwise)."""
+    grip = soft.grip
+    if grip is None or grip.name not in multipliers:
+        return soft.held[:0], soft.no_multipliers, soft.held_geoms[:0], soft.held_bodies[:0]
+    forces = multipliers[grip.name].reshape(soft.node_shape)
+    return soft.held, forces, soft.held_geoms, soft.held_bodies

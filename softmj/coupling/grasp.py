@@ -1,21 +1,27 @@
-"""Grasp constraints: soft nodes held in a finger body's frame while it moves.
+"""Grasp constraints: soft nodes held in finger bodies' frames while the fingers move.
 
-At the grasp each chosen node's world position X_i is frozen in the finger body's frame,
+At a grasp each chosen node's world position X_i is frozen in its finger body's frame,
 q_i = R_f^T (X_i - p_f). Afterwards the node is pinned (all components) to where that
 material point of the finger will be: the target displacement at time t is
 
     u_i(t) = to_core(p_f(t) + R_f(t) q_i) - x_i^rest,
 
 with the finger pose predicted from its pose and velocity at the start of the coupling step
-t_n: p_f(t) = p_n + v_n (t - t_n), R_f(t) = exp([w_n] (t - t_n)) R_n. The core imposes it as a
-moving constraint (a row block of A); its multipliers are the grasp forces on the body, and
-their exact opposite goes to the finger body.
+t_n: p_f(t) = p_n + v_n (t - t_n), R_f(t) = exp([w_n] (t - t_n)) R_n.
+
+All grasps of one soft body (one per pad geom, `Grasp`) are one moving constraint of its
+core (`Grip`, a row block of A): the integrator asks for the targets twice a step, and one
+compiled call gives every held node's. Its multipliers are the grasp forces on the body; their
+exact opposite goes to each node's finger body. A grasp or release remakes the grip under a
+new name, so the held nodes start it without the Baumgarte history of the grip before (the
+discrete law takes no error rate for that one step).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -24,20 +30,48 @@ from softmj.core.constraints import Constraint, FunctionPath
 from softmj.coupling.placement import Placement, rodrigues
 
 
-@dataclass
-class FingerMotion:
-    """A finger body's pose and velocity at the start of the current coupling step (world).
+@dataclass(frozen=True)
+class Grasp:
+    """Nodes of one soft body held by one pad.
 
     Attributes:
-        t: time [s]; position (3,) [m]; rotation (3, 3); linear (3,) [m/s] velocity of the body
-        frame origin; angular (3,) [rad/s].
+        geom: MuJoCo id of the pad geom that grasped; body: the id of its (finger) body.
+        nodes: held nodes, shape (k,).
+        anchors: their positions in the finger body frame [m], shape (k, 3).
     """
 
-    t: float = 0.0
-    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
-    linear: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    angular: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    geom: int
+    body: int
+    nodes: np.ndarray
+    anchors: np.ndarray
+
+
+class Grip:
+    """The grasps of one soft body as one core constraint, with the fingers' motion.
+
+    Attributes:
+        name: the constraint's name in the soft body's core.
+        nodes, geoms, bodies: the held nodes with each one's pad geom and finger body, shape
+            (h,) each, in grasp order.
+        fingers: the finger bodies, shape (f,), in the order `move` takes their motion.
+    """
+
+    def __init__(
+        self, name: str, grasps: Sequence[Grasp], placement: Placement, rest: np.ndarray
+    ) -> None:
+        self.name = name
+        self.nodes = np.concatenate([g.nodes for g in grasps]).astype(np.int64)
+        self.geoms = np.concatenate([np.full(g.nodes.size, g.geom, np.int64) for g in grasps])
+        self.bodies = np.concatenate([np.full(g.nodes.size, g.body, np.int64) for g in grasps])
+        self.fingers, slots = np.unique(self.bodies, return_inverse=True)
+        self._slots = slots.astype(np.int64)  # each node's finger, as a row of the motion
+        self._anchors = np.ascontiguousarray(np.concatenate([g.anchors for g in grasps]))
+        self._rest = np.ascontiguousarray(rest[self.nodes], dtype=float)
+        self._frame, self._origin = placement.frame, placement.position
+        f = self.fingers.size
+        self.move(0.0, np.zeros((f, 3)), np.tile(np.eye(3), (f, 1, 1)), np.zeros((f, 3)))
+        for array in (self.nodes, self.geoms, self.bodies, self.fingers):
+            array.setflags(write=False)
 
     def move(
         self,
@@ -45,53 +79,36 @@ class FingerMotion:
         position: np.ndarray,
         rotation: np.ndarray,
         linear: np.ndarray,
-        angular: np.ndarray,
+        angular: np.ndarray | None = None,
     ) -> None:
-        """Take this pose and velocity at time t (the grasp's constraint path reads them)."""
-        self.t, self.position, self.rotation = t, position, rotation
-        self.linear, self.angular = linear, angular
+        """Take the fingers' pose and velocity at time t [s]: positions (f, 3) [m], axes
+        (f, 3, 3), linear velocities of the frame origins (f, 3) [m/s] and angular ones
+        (f, 3) [rad/s] (zero if None), in `fingers` order; the targets follow from them."""
+        if angular is None:
+            angular = np.zeros_like(linear)
+        self._motion = (t, position, rotation, linear, angular)
 
+    def displacement(self, t: float) -> np.ndarray:
+        """The held nodes' target displacements at time t [s], core frame, shape (h, dim)."""
+        t0, position, rotation, linear, angular = self._motion
+        return _anchored(
+            t - t0,
+            position,
+            rotation,
+            linear,
+            angular,
+            self._slots,
+            self._anchors,
+            self._frame,
+            self._origin,
+            self._rest,
+        )
 
-@dataclass
-class Grasp:
-    """Nodes of one soft body held by one finger body.
-
-    Attributes:
-        name: constraint name in the soft body's constraint set.
-        geom: MuJoCo id of the pad geom that triggered the grasp; body: its body id.
-        nodes: held nodes, shape (k,).
-        anchors: their positions in the finger body frame [m], shape (k, 3).
-        motion: the finger's current motion (updated every coupling step).
-    """
-
-    name: str
-    geom: int
-    body: int
-    nodes: np.ndarray
-    anchors: np.ndarray
-    motion: FingerMotion
-
-    def constraint(self, placement: Placement, rest: np.ndarray, start: float) -> Constraint:
-        """The core constraint pinning the nodes to the moving anchors, active from `start`."""
-        rest_nodes = np.ascontiguousarray(rest[self.nodes], dtype=float)
-        anchors = np.ascontiguousarray(self.anchors, dtype=float)
-
-        def displacement(t: float) -> np.ndarray:
-            m = self.motion
-            return _anchored(
-                t - m.t,
-                m.position,
-                m.rotation,
-                m.linear,
-                m.angular,
-                anchors,
-                placement.frame,
-                placement.position,
-                rest_nodes,
-            )
-
+    def constraint(self, start: float) -> Constraint:
+        """The core constraint pinning the nodes to their moving anchors, active from
+        `start` [s]."""
         return Constraint(
-            nodes=self.nodes, path=FunctionPath(displacement, time_scale=1.0), start=start
+            nodes=self.nodes, path=FunctionPath(self.displacement, time_scale=1.0), start=start
         )
 
 
@@ -102,28 +119,37 @@ def _anchored(
     rotation: np.ndarray,
     linear: np.ndarray,
     angular: np.ndarray,
+    slots: np.ndarray,
     anchors: np.ndarray,
     frame: np.ndarray,
     origin: np.ndarray,
     rest: np.ndarray,
 ) -> np.ndarray:
     """Core displacements (k, dim) that put rest points `rest` (k, dim) at the finger-frame
-    anchors (k, 3) of a finger h [s] after it had this pose and velocity (predicted:
-    position + h linear, exp([angular] h) rotation): to_core(position_h + rotation_h q) -
-    rest, with to_core(X) = (X - origin) @ frame (Placement.to_body)."""
-    position = position + h * linear
-    rotation = np.ascontiguousarray(rotation)  # one array type for both branches
-    rate = math.sqrt(angular[0] ** 2 + angular[1] ** 2 + angular[2] ** 2)
-    if rate > 0.0:
-        rotation = rodrigues(angular / rate, rate * h) @ rotation
+    anchors (k, 3) of their fingers slots (k,) h [s] after the fingers had these poses and
+    velocities, (f, 3) and (f, 3, 3) (predicted: position + h linear, exp([angular] h)
+    rotation): to_core(position_h + rotation_h q) - rest, with to_core(X) = (X - origin) @
+    frame (Placement.to_body)."""
+    f = position.shape[0]
+    moved, turned = np.empty((f, 3)), np.empty((f, 3, 3))
+    for g in range(f):
+        for r in range(3):
+            moved[g, r] = position[g, r] + h * linear[g, r] - origin[r]
+        w = angular[g]
+        rate = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+        if rate > 0.0:
+            turned[g] = rodrigues(w / rate, rate * h) @ np.ascontiguousarray(rotation[g])
+        else:
+            turned[g] = rotation[g]
     k, dim = rest.shape
     out = np.empty((k, dim))
     world = np.empty(3)
     for i in range(k):
+        g = slots[i]
         for r in range(3):
-            world[r] = position[r] - origin[r]
+            world[r] = moved[g, r]
             for q in range(3):
-                world[r] += rotation[r, q] * anchors[i, q]
+                world[r] += turned[g, r, q] * anchors[i, q]
         for j in range(dim):
             x = 0.0
             for r in range(3):
@@ -132,7 +158,9 @@ def _anchored(
     return out
 
 
-def anchor(placement: Placement, positions: np.ndarray, motion: FingerMotion) -> np.ndarray:
-    """Finger-frame coordinates [m], shape (k, 3), of core node positions, shape (k, dim)."""
-    world = placement.to_world(positions)
-    return (world - motion.position) @ motion.rotation
+def anchor(
+    placement: Placement, positions: np.ndarray, position: np.ndarray, rotation: np.ndarray
+) -> np.ndarray:
+    """Finger-frame coordinates [m], shape (k, 3), of core node positions (k, dim), for a
+    finger at `position` (3,) with axes `rotation` (3, 3)."""
+    return (placement.to_world(positions) - position) @ rotation

@@ -21,7 +21,7 @@ from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.core.problem import DEFAULT_ALPHA, State
 from softmj.core.simulation import Simulation
 from softmj.coupling.detect import Detector
-from softmj.coupling.grasp import Grasp
+from softmj.coupling.grasp import Grasp, Grip
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
 from softmj.coupling.placement import Placement
 from softmj.errors import CouplingError
@@ -122,6 +122,8 @@ class SoftBody:
         self.use_geoms(side.touching_geoms(spec.contype, spec.conaffinity, spec.geoms))
         self.solver = solver
         self.grasps: dict[int, Grasp] = {}  # by pad geom id; change through attach / detach
+        self.grip: Grip | None = None  # the grasps as one core constraint
+        self._grips = 0  # grips made: each is a constraint of its own name
         self._holds()
         self.last_candidates = ContactSet.empty(spec.body.dim)
         self.last_forces = np.zeros((0, spec.body.dim))
@@ -164,35 +166,54 @@ class SoftBody:
         """Current node positions in the world [m], shape (n_nodes, 3)."""
         return self.placement.to_world(self.positions())
 
-    def attach(self, grasp: Grasp) -> None:
-        """Hold `grasp`'s nodes (its constraint is added to the core by the caller)."""
+    def attach(self, grasp: Grasp, t: float) -> None:
+        """Hold `grasp`'s nodes from time t [s] on (the grip is remade with them)."""
         self.grasps[grasp.geom] = grasp
-        self._holds()
+        self._regrip(t)
 
-    def detach(self, geom: int) -> Grasp | None:
-        """Forget the grasp of pad geom `geom` (None if there is none)."""
+    def detach(self, geom: int, t: float) -> Grasp | None:
+        """Free the nodes pad geom `geom` holds from time t [s] on (None if it holds none;
+        the grip is remade without them)."""
         grasp = self.grasps.pop(geom, None)
-        self._holds()
+        if grasp is not None:
+            self._regrip(t)
         return grasp
 
+    def move_fingers(self, t: float) -> None:
+        """Give the grip its fingers' pose and velocity now, at time t [s] (one compiled
+        pass over MuJoCo's arrays)."""
+        if self.grip is not None:
+            position, rotation, angular, linear = self._side.body_motion(self.grip.fingers)
+            self.grip.move(t, position, rotation, linear, angular)
+
+    def _regrip(self, t: float) -> None:
+        """Replace the grip's core constraint by one of the grasps now, active from t [s]."""
+        if self.grip is not None:
+            self.sim.release(self.grip.name)
+            self.grip = None
+        if self.grasps:
+            self._grips += 1
+            grasps = list(self.grasps.values())
+            self.grip = Grip(f"grasp:{self._grips}", grasps, self.placement, self.rest)
+            self.move_fingers(t)
+            self.sim.add_constraint(self.grip.name, self.grip.constraint(start=t))
+        self._holds()
+
     def _holds(self) -> None:
-        """What the grasps fix until the next attach or detach, so steps do not rebuild it:
+        """What the grip fixes until the next attach or detach, so steps do not rebuild it:
         held nodes with their pad geoms and finger bodies, shape (h,) each, in grasp order,
-        the finger body of each grasp, and the boundary nodes left free to touch."""
-        grasps = list(self.grasps.values())
-        self.held, self.held_geoms, self.held_bodies = held_arrays(grasps)
-        self.fingers = np.array([grasp.body for grasp in grasps], np.int64)
-        self.free_boundary = (
-            np.setdiff1d(self.boundary, self.held) if self.held.size else self.boundary
-        )
-        for array in (
-            self.held,
-            self.held_geoms,
-            self.held_bodies,
-            self.fingers,
-            self.free_boundary,
-        ):
-            array.setflags(write=False)
+        and the boundary nodes left free to touch."""
+        if self.grip is None:
+            self.held = self.held_geoms = self.held_bodies = _NO_NODES
+            self.free_boundary = self.boundary
+        else:
+            self.held, self.held_geoms, self.held_bodies = (
+                self.grip.nodes,
+                self.grip.geoms,
+                self.grip.bodies,
+            )
+            self.free_boundary = np.setdiff1d(self.boundary, self.held)
+        self.free_boundary.setflags(write=False)
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
@@ -206,13 +227,5 @@ class SoftBody:
         )
 
 
-def held_arrays(grasps: Sequence[Grasp]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The nodes these grasps hold, with each node's pad geom and finger body, shape (h,)
-    each, in grasp order."""
-    if not grasps:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return (
-        np.concatenate([g.nodes for g in grasps]),
-        np.concatenate([np.full(g.nodes.size, g.geom, np.int64) for g in grasps]),
-        np.concatenate([np.full(g.nodes.size, g.body, np.int64) for g in grasps]),
-    )
+_NO_NODES = np.zeros(0, np.int64)  # no node held
+_NO_NODES.setflags(write=False)
