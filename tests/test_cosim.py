@@ -383,6 +383,85 @@ def test_detection_from_mujoco_arrays_equals_detection_from_geom_states(example:
             np.testing.assert_array_equal(getattr(found, field), getattr(expected, field))
 
 
+def _skips_checked(monkeypatch, stays_clear, cosim: CoSimulation, name: str) -> list:
+    """Make every skipped search (`stays_clear`, detect._stays_clear, true) also search from
+    the geom states (`Detector.find`, another path) and assert it finds nothing; returns the
+    list of the skipped steps' times."""
+    from softmj.coupling import detect
+
+    soft, skipped = cosim.soft(name), []
+
+    def checked(*args):
+        clear = stays_clear(*args)
+        if clear:
+            found = soft.detector.find(
+                soft.placement,
+                soft.positions(),
+                soft.state.v.reshape(-1, soft.dim),
+                soft.free_boundary,
+                cosim.geom_states(soft.geoms),
+                cosim.dt,
+            )
+            assert found.size == 0, f"a skipped search at t={cosim.time} had candidates"
+            skipped.append(cosim.time)
+        return clear
+
+    monkeypatch.setattr(detect, "_stays_clear", checked)
+    return skipped
+
+
+def test_searches_skipped_while_clear_find_nothing_and_change_nothing(monkeypatch) -> None:
+    """A body found clear of every geom skips the next searches while it and the geoms moved
+    too little for a node to come within reach (`Detector.find_in_frames`): each skipped
+    search, done anyway from the geom states, finds nothing; a 0.5 m/s finger coming at a
+    free-floating block is still met at the same step; and the grasp-lift's hold (the cube
+    in the air) skips its searches with the same results, to the bit, as without skipping."""
+    from softmj.coupling import detect
+
+    stays_clear = detect._stays_clear
+
+    def approach() -> list:
+        spec = SoftBodySpec(
+            name="block",
+            body=_block(),
+            placement=Placement.planar(),
+            geoms=["finger_tip"],
+            gravity=False,
+        )
+        cosim = CoSimulation(MODELS / "pusher_planar.xml", [spec], dt=1e-3)
+        d = cosim.mujoco.data
+        d.qpos[:] = d.ctrl[:] = [-0.06, 0.015]  # 22 mm left of the block's face ...
+        d.qvel[:] = [0.5, 0.0]  # ... moving at it at 0.5 m/s
+        mujoco.mj_forward(cosim.mujoco.model, d)
+        skipped = _skips_checked(monkeypatch, stays_clear, cosim, "block")
+        forces = []
+        phases = [Phase(0.06, targets={"act_x": -0.03}), Phase(0.02)]
+        ScenarioRunner(cosim, phases).run(
+            observe=lambda c: forces.append(c.contact_force("finger_tip"))
+        )
+        return forces, skipped
+
+    def grasp() -> tuple[dict, list]:
+        cosim = grasp_lift_3d.build("three_element", 1e-3)
+        skipped = _skips_checked(monkeypatch, stays_clear, cosim, "cube")
+        phases = grasp_lift_3d.scenario(grasp_lift_3d.SQUEEZE, grasp_lift_3d.LIFT, 0.3, 0.4)
+        ScenarioRunner(cosim, phases).run()
+        soft = cosim.soft("cube")
+        return {"u": soft.state.u.copy(), "v": soft.state.v.copy()}, skipped
+
+    forces, skipped = approach()
+    held, held_skipped = grasp()
+    monkeypatch.setattr(detect, "_stays_clear", lambda *args: False)
+    forces_always, _ = approach()
+    held_always, _ = grasp()
+    first = next(i for i, f in enumerate(forces) if f > 0)
+    assert sum(t < first * 1e-3 for t in skipped) >= 5  # skipped while far, then met
+    assert forces == forces_always
+    assert len(held_skipped) > 250  # most of the hold (300 steps) and some of the lift
+    for key in held:
+        np.testing.assert_array_equal(held[key], held_always[key])
+
+
 def test_mocap_and_mesh_geoms_are_detected_from_geom_states() -> None:
     """A geom under a mocap body (whose velocity MuJoCo does not hold) or a mesh geom (its
     hull distance is numpy) keeps detection on the geom states."""

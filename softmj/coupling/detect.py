@@ -26,6 +26,14 @@ computed once per list. A coupling step whose geoms are neither convex nor moved
 body detects in one compiled call (`Detector.find_in_frames`): the geoms' poses and velocities
 are read there from MuJoCo's arrays, by the kernel `MujocoSide.geom_motion` uses.
 
+A body found clear of every geom (a cube held in the air) is not searched again while it
+stays so for certain: the search that found nothing keeps each geom's clearance (no node is
+nearer its shape) and where the nodes and geoms were; a later step first checks, in one
+cheaper call (`_stays_clear`), that the clearance minus how far any node moved and any point
+of the shape moved (rigidly, within its bounding radius) still exceeds the margin now, and
+if so returns no candidates. Only exact distances count: no clearance while a node is near
+an ellipsoid (approximate distance) or a plane turned.
+
 numba's cache keys a kernel on its own file only: after editing the primitives in shapes.py
 or `frame_motion` in mujoco_side.py, delete the cached kernels of this module (its
 __pycache__/*.nbi, *.nbc), or they keep the old code (tests/test_detect_kernels.py would
@@ -42,7 +50,14 @@ import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
-from softmj.core.shapes import CONVEX, ELLIPSOID, KIND_CODES, convex_hull_distance, point_distance
+from softmj.core.shapes import (
+    CONVEX,
+    ELLIPSOID,
+    KIND_CODES,
+    PLANE,
+    convex_hull_distance,
+    point_distance,
+)
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, frame_motion
 from softmj.coupling.placement import Placement
 from softmj.errors import CouplingError
@@ -152,7 +167,8 @@ def geom_table(geoms: Sequence[GeomInfo]) -> GeomTable:
 def _pairs(body, shapes, motion):
     """Every (geom, node) pair: the node's offset from the geom origin (world axes) and its
     local coordinates (geom axes), each (g, k, 3); whether it is near, (g, k): within reach of
-    the box holding the shape (of the bounding sphere for an ellipsoid); and the reach (g,).
+    the box holding the shape (of the bounding sphere for an ellipsoid); the reach (g,); and
+    the nodes' world positions (k, 3).
 
     body: (positions (n, dim), velocities (n, dim), nodes (k,), placement origin (3,) and frame
     (3, dim)); shapes: (kinds, sizes, lower, upper, friction) of `GeomTable`; motion: (position
@@ -200,14 +216,14 @@ def _pairs(body, shapes, motion):
             if kinds[g] == ELLIPSOID:
                 inside = ox * ox + oy * oy + oz * oz < radius * radius
             near[g, a] = inside
-    return offset, local, near, reach
+    return offset, local, near, reach, world
 
 
 @numba.njit(cache=True)
 def _convex_pairs(body, shapes, motion):
     """The near (geom, node) pairs of the convex geoms, in the order `_candidates` meets them:
     geom slots (p,) and local points (p, 3); and the reach of each geom (g,)."""
-    _, local, near, reach = _pairs(body, shapes, motion)
+    _, local, near, reach, _ = _pairs(body, shapes, motion)
     kinds = shapes[0]
     g_count, k = near.shape
     slots = np.empty(g_count * k, np.int64)
@@ -222,14 +238,47 @@ def _convex_pairs(body, shapes, motion):
     return slots[:p], points[:p], reach
 
 
+@numba.njit(cache=True, inline="always")
+def _outside_squared(kind: int, g: int, a: int, offset, local, shapes) -> float:
+    """For a pair (geom g, node a) that is not near: the squared distance [m^2] of the node
+    to the box holding the shape (`_pairs`), or for an ellipsoid to the geom's origin (its
+    bounding sphere's centre)."""
+    if kind == ELLIPSOID:
+        return offset[g, a, 0] ** 2 + offset[g, a, 1] ** 2 + offset[g, a, 2] ** 2
+    lower, upper = shapes[2], shapes[3]
+    total = 0.0
+    for i in range(3):
+        x = local[g, a, i]
+        total += max(lower[g, i] - x, 0.0, x - upper[g, i]) ** 2
+    return total
+
+
 @numba.njit(cache=True)
-def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, convex_normal):
+def _closer(clearance: float, distance: float) -> float:
+    """The clearance with one more distance: the smaller, -inf for good once one is NaN."""
+    if distance != distance:
+        return -np.inf
+    return min(clearance, distance)
+
+
+@numba.njit(cache=True)
+def _candidates(
+    body, shapes, motion, body_friction, min_in_plane, convex_gap, convex_normal, clearance
+):
     """The contact candidates, as the ContactSet fields (nodes, normal, gap, obstacle_velocity,
     friction, obstacle); convex pairs take their distances and local normals, in order, from
-    `convex_gap` (p,) and `convex_normal` (p, 3) (see `_convex_pairs`)."""
-    offset, local, near, reach = _pairs(body, shapes, motion)
+    `convex_gap` (p,) and `convex_normal` (p, 3) (see `_convex_pairs`).
+
+    When there are none, also `clearance`: (per geom (g,), nodes' world positions (k, 3) or
+    (0, 3)) written: no node is closer to the geom's shape than its clearance [m] (the gaps
+    of the pairs measured, the distances to the box or bounding sphere of the others; -inf
+    if one was NaN), and the positions they were measured at (`_stays_clear`). Once a
+    candidate is found the clearances are not needed: they are no longer kept up."""
+    offset, local, near, reach, world = _pairs(body, shapes, motion)
+    clearance, points = clearance
     nodes, frame = body[2], body[4]
     kinds, sizes, _, _, geom_friction = shapes
+    rbound = motion[4]
     rotation, linear, angular = motion[1], motion[2], motion[3]
     g_count, k, dim = kinds.size, nodes.size, frame.shape[1]
     most = g_count * k
@@ -243,8 +292,11 @@ def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, c
     for g in range(g_count):
         kind, reach_g = kinds[g], reach[g]
         mu = max(geom_friction[g], body_friction)
+        closest = outside = np.inf  # the least gap measured, squared distance not
         for a in range(k):
             if not near[g, a]:
+                if not m:
+                    outside = _closer(outside, _outside_squared(kind, g, a, offset, local, shapes))
                 continue
             if kind == CONVEX:
                 gap = convex_gap[p]
@@ -255,6 +307,8 @@ def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, c
                 gap, nx, ny, nz = point_distance(
                     kind, sizes[g, 0], sizes[g, 1], sizes[g, 2], x, y, z
                 )
+            if not m:  # an ellipsoid's gap is approximate: no clearance while one is near
+                closest = _closer(closest, gap if kind != ELLIPSOID else -np.inf)
             if not gap < reach_g:
                 continue
             ox, oy, oz = offset[g, a, 0], offset[g, a, 1], offset[g, a, 2]
@@ -278,6 +332,10 @@ def _candidates(body, shapes, motion, body_friction, min_in_plane, convex_gap, c
             out_friction[m] = mu
             out_obstacle[m] = g
             m += 1
+        apart = math.sqrt(outside) - (rbound[g] if kind == ELLIPSOID else 0.0)
+        clearance[g] = _closer(closest, apart)
+    if not m and points.shape[0] == k:
+        points[:] = world
     return (
         out_nodes[:m],
         out_normal[:m],
@@ -305,23 +363,102 @@ def _candidates_in_frames(
     dt,
     body_friction,
     min_in_plane,
+    reference,
 ):
     """`_candidates` of geoms without convex ones, in one call from what a coupling step
     holds: node positions rest (n, dim) + u (n dim,), and each geom's pose and velocity read
     from MuJoCo's arrays by `frame_motion` (frames: geom_xpos, geom_xmat, cvel, subtree_com,
-    roots; ids and bodies (g,) the geoms' ids and bodies)."""
+    roots; ids and bodies (g,) the geoms' ids and bodies). Writes `reference` (clearance
+    (g,), nodes' world positions (k, 3), geom origins (g, 3) and axes (g, 3, 3)): what
+    `_stays_clear` compares a later state with."""
     xpos, xmat, cvel, com, roots = frames
     position, rotation, angular, linear = frame_motion(xpos, xmat, cvel, com, roots, ids, bodies)
     positions = rest + u.reshape(rest.shape)
     body = (positions, velocities, nodes, origin, frame)
     motion = (position, rotation, linear, angular, rbound, margin, dt)
-    return _candidates(
-        body, shapes, motion, body_friction, min_in_plane, np.empty(0), np.empty((0, 3))
+    clearance, points, origins, axes = reference
+    found = _candidates(
+        body,
+        shapes,
+        motion,
+        body_friction,
+        min_in_plane,
+        np.empty(0),
+        np.empty((0, 3)),
+        (clearance, points),
     )
+    if not found[0].size:
+        origins[:] = position
+        axes[:] = rotation
+    return found
+
+
+@numba.njit(cache=True)
+def _stays_clear(
+    rest,
+    u,
+    velocities,
+    nodes,
+    origin,
+    frame,
+    kinds,
+    frames,
+    ids,
+    bodies,
+    rbound,
+    margin,
+    dt,
+    reference,
+) -> bool:
+    """True if no node can be a candidate now (`_candidates_in_frames` would find none),
+    given the clearances measured at `reference` (see there; arguments as there).
+
+    A node moved by at most d = max |X - X_ref| since, a bounded shape by at most
+    e = |p - p_ref| + |R - R_ref|_F rbound (every point of it, rigidly; a plane, only if its
+    axes did not turn, by |p - p_ref|): its distance to a node fell by at most d + e. So
+    clearance - d - e >= reach (its margin now, `_pairs`) leaves it no candidate.
+    """
+    xpos, xmat, cvel, com, roots = frames
+    position, rotation, angular, linear = frame_motion(xpos, xmat, cvel, com, roots, ids, bodies)
+    clearance, points, origins, axes = reference
+    k, dim = nodes.size, frame.shape[1]
+    moved, fastest = 0.0, 0.0
+    for a in range(k):
+        node = nodes[a]
+        if not -rest.shape[0] <= node < rest.shape[0]:
+            raise IndexError("a contact node index is out of range")
+        square = speed = 0.0
+        for i in range(3):
+            along = 0.0
+            for j in range(dim):
+                along += (rest[node, j] + u[node * dim + j]) * frame[i, j]
+            step = origin[i] + along - points[a, i]
+            square += step * step
+        for j in range(dim):
+            speed += velocities[node, j] * velocities[node, j]
+        moved, fastest = max(moved, square), max(fastest, speed)
+    moved, fastest = math.sqrt(moved), math.sqrt(fastest)
+    for g in range(kinds.size):
+        shift = 0.0
+        turned = 0.0
+        for i in range(3):
+            shift += (position[g, i] - origins[g, i]) ** 2
+            for j in range(3):
+                turned += (rotation[g, i, j] - axes[g, i, j]) ** 2
+        if kinds[g] == PLANE and turned != 0.0:
+            return False
+        lin = math.sqrt(linear[g, 0] ** 2 + linear[g, 1] ** 2 + linear[g, 2] ** 2)
+        ang = math.sqrt(angular[g, 0] ** 2 + angular[g, 1] ** 2 + angular[g, 2] ** 2)
+        reach = margin + 2.0 * dt * (lin + ang * rbound[g] + fastest)
+        fallen = moved + math.sqrt(shift) + math.sqrt(turned) * rbound[g]
+        if not clearance[g] - fallen >= reach:  # NaN: not clear
+            return False
+    return True
 
 
 _NO_CONVEX_GAP = np.zeros(0)
 _NO_CONVEX_NORMAL = np.zeros((0, 3))
+_NO_POINTS = np.zeros((0, 3))  # positions not kept (`_candidates`)
 
 
 def find_candidates(
@@ -374,6 +511,9 @@ class Detector:
         self.shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
         self.margin = float(margin)
         self.friction = -np.inf if friction is None else float(friction)
+        self._clear_of: np.ndarray | None = None  # the nodes last found clear of every geom
+        self._reference: tuple[np.ndarray, ...] = ()  # what they were found clear at
+        self._none = ContactSet.empty(3)  # the empty set found then
 
     def find(
         self,
@@ -410,7 +550,14 @@ class Detector:
                 )
         return _contact_set(
             _candidates(
-                body, shapes, motion, self.friction, MIN_IN_PLANE, convex_gap, convex_normal
+                body,
+                shapes,
+                motion,
+                self.friction,
+                MIN_IN_PLANE,
+                convex_gap,
+                convex_normal,
+                (np.empty(len(table.geoms)), _NO_POINTS),
             )
         )
 
@@ -432,18 +579,49 @@ class Detector:
     ) -> ContactSet:
         """`find` in one compiled call, the geoms' poses and velocities read from MuJoCo's
         `MujocoSide.geom_frames`, node positions rest (n, dim) + u (n dim,), float64; only
-        where `reads_frames`."""
+        where `reads_frames`.
+
+        After a search that found nothing, the next steps first check, in one cheaper call,
+        whether the nodes and geoms moved too little since for any node to come within
+        reach (`_stays_clear`); while so they return no candidates without searching.
+        """
         table = self.table
         if nodes.size == 0 or not table.geoms:
             return ContactSet.empty(placement.dim)
-        return _contact_set(
+        origin, frame = placement.position, placement.frame
+        if self._clear_of is nodes and _stays_clear(
+            rest,
+            u,
+            velocities,
+            nodes,
+            origin,
+            frame,
+            table.kinds,
+            frames,
+            table.ids,
+            table.bodies,
+            table.rbound,
+            self.margin,
+            dt,
+            self._reference,
+        ):
+            return self._none
+        if not self._reference or self._reference[1].shape[0] != nodes.size:
+            g = len(table.geoms)  # the buffers each search rewrites
+            self._reference = (
+                np.empty(g),
+                np.empty((nodes.size, 3)),
+                np.empty((g, 3)),
+                np.empty((g, 3, 3)),
+            )
+        found = _contact_set(
             _candidates_in_frames(
                 rest,
                 u,
                 velocities,
                 nodes,
-                placement.position,
-                placement.frame,
+                origin,
+                frame,
                 self.shapes,
                 frames,
                 table.ids,
@@ -453,8 +631,14 @@ class Detector:
                 dt,
                 self.friction,
                 MIN_IN_PLANE,
+                self._reference,
             )
         )
+        if found.nodes.size:
+            self._clear_of = None
+        else:  # returned again while the nodes stay clear
+            self._clear_of, self._none = nodes, found
+        return found
 
 
 def _contact_set(fields: tuple[np.ndarray, ...]) -> ContactSet:
