@@ -173,6 +173,52 @@ def test_newton_step_converges_quadratically(d: int) -> None:
             assert error < (1e-13 if d == 2 else 200 * eps**2 + 1e-13), (eps, error)
 
 
+def test_planar_newton_step_with_sliding_contacts_solves_the_linearized_equations() -> None:
+    """In 2D the Newton step (which eliminates each sliding contact's tangential force) gives
+    the forces that solve the step's linear equations, set up here in numpy as the
+    docstrings state them: separated contacts (augmented zn <= 0) carry none; the others
+    keep y_n + rate = 0; sticking ones y_t = 0; sliding ones (|zt| > mu zn) p_t = mu s zn,
+    s = sign zt, with zn = p_n - (y_n + rate)/wnn; solved by np.linalg.solve. Sliding forces
+    end on the cone's edge."""
+    rng = np.random.default_rng(11)
+    seen = np.zeros(3, int)
+    for _ in range(6):
+        local = random_problem(rng, 2, 16)
+        p = np.abs(rng.standard_normal((16, 2))) * [1.0, 0.5] * rng.choice([1, -1], (16, 1))
+        p[:, 0] = np.abs(p[:, 0])
+        y = local.velocity(p)
+        zn = p[:, 0] - (y[:, 0] + local.rate) / local.wnn
+        zt = p[:, 1] - y[:, 1] / local.alpha
+        separated = zn <= 0.0
+        sliding = ~separated & ((local.mu * zn <= 0.0) | (np.abs(zt) > local.mu * zn))
+        seen += [separated.sum(), sliding.sum(), (~separated & ~sliding).sum()]
+        on = np.flatnonzero(~separated)
+        unknowns = (on[:, None] * 2 + [0, 1]).ravel()
+        rows, rhs = [], []
+        for i in on:  # the equations, linear in the new forces (on contacts only)
+            normal = local.Wl[2 * i, unknowns]
+            rows.append(normal)
+            rhs.append(-local.y0[i, 0] - local.rate[i])
+            if sliding[i]:  # p_t - mu s (p_n - (Wl[n] p + y0_n + rate)/wnn) = 0
+                slope = local.mu[i] * np.sign(zt[i])
+                row = slope / local.wnn[i] * normal
+                row[np.flatnonzero(unknowns == 2 * i)] -= slope
+                row[np.flatnonzero(unknowns == 2 * i + 1)] += 1.0
+                rows.append(row)
+                rhs.append(-slope / local.wnn[i] * (local.y0[i, 0] + local.rate[i]))
+            else:
+                rows.append(local.Wl[2 * i + 1, unknowns])
+                rhs.append(-local.y0[i, 1])
+        expected = np.zeros((16, 2))
+        expected.ravel()[unknowns] = np.linalg.solve(np.array(rows), np.array(rhs))
+        step = local.newton_step(p, y)
+        size = np.abs(expected).max()
+        np.testing.assert_allclose(step, expected, rtol=0, atol=1e-11 * size)
+        slopes = local.mu[sliding] * np.sign(zt[sliding])
+        np.testing.assert_allclose(step[sliding, 1], slopes * step[sliding, 0], atol=1e-15 * size)
+    assert (seen >= 6).all(), seen  # every status met, several times
+
+
 def test_pgs_sweep_solves_a_decoupled_contact() -> None:
     """One 3D contact whose normal and tangential rows are decoupled: one sweep gives its
     exact forces, sticking (y = 0) or sliding (p_t = -mu p_n y_t/|y_t|)."""

@@ -11,7 +11,9 @@ y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
   direction), each status makes its equations linear, and one dense solve on the contacts
   not separated gives the next forces (Cholesky when none slides: the matrix is then a
   principal block of the symmetric positive definite Wl; LU otherwise); from a warm start
-  with the right statuses one step is exact (in 2D, or when nothing slides in 3D). A
+  with the right statuses one step is exact (in 2D, or when nothing slides in 3D). In 2D
+  a sliding contact's tangential force is eliminated (it is mu s p_n after the step), so
+  the dense solve has one unknown fewer per sliding contact (`_planar_sliding_step`). A
   solve of a persistent contact set starts from the statuses the last one ended with, and
   the factor of the last Newton matrix is kept (`factor_memo`): a matrix for the same
   contacts and statuses, which moves with the contact frames (and in 3D the sliding
@@ -742,6 +744,8 @@ def _newton_step(
     kept = np.zeros(k, np.bool_)
     kept[columns] = True
     dropped = np.flatnonzero(~kept)  # the separated contacts' unknowns, in order
+    if d == 2 and sliding and not redundant:
+        return _planar_sliding_step(Wl, rate, mu, p, y, memo, on[:n_on], slide, zt, dropped)
     # C order: rows written and read whole. With every contact on and none sliding, A is
     # Wl itself (read only from here on).
     whole = m == k and not sliding
@@ -788,6 +792,76 @@ def _newton_step(
     for q in range(n_on):  # rhs is now the step
         for a in range(d):
             new[on[q], a] = p[on[q], a] - rhs[q * d + a]
+    return new, True
+
+
+@numba.njit(cache=True)
+def _planar_sliding_step(
+    Wl: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    p: np.ndarray,
+    y: np.ndarray,
+    memo,
+    on: np.ndarray,
+    slide: np.ndarray,
+    zt: np.ndarray,
+    dropped: np.ndarray,
+) -> tuple[np.ndarray, bool]:
+    """`_newton_step` in 2D with contacts sliding (on (n,) the contacts not separated), on a
+    smaller system: each sliding contact's tangential force is eliminated.
+
+    Its Newton row, the linearized p_t - mu s zn = 0 (s = sign zt, zn = p_n - (y_n +
+    rate)/wnn), reads dt = mu s dn + (p_t - mu s p_n) once its normal row holds (dn, dt its
+    steps). So its column folds into its normal one (Wl[:, n] + mu s Wl[:, t]) and the rest
+    goes to the right-hand side: block elimination of the same linear system, one unknown
+    fewer per sliding contact (the dense work goes with the square of their count), and the
+    new forces lie on the cone's edge, p_t = mu s p_n. The kept factor's key marks these
+    systems (negative codes) apart from the full ones.
+    """
+    c = p.shape[0]
+    columns = np.empty(2 * on.size, np.int64)  # each unknown's row in Wl
+    fold = np.zeros(2 * on.size)  # mu s on a sliding contact's normal unknown, else 0
+    key = np.empty(2 * on.size, np.int64)
+    slope, shift = np.zeros(c), np.zeros(c)  # mu s and p_t - mu s p_n of the sliding ones
+    m = 0
+    for i in on:
+        columns[m] = 2 * i
+        if slide[i]:
+            sign = 1.0 if zt[i, 0] > 0.0 else (-1.0 if zt[i, 0] < 0.0 else 0.0)
+            slope[i] = fold[m] = mu[i] * sign
+            shift[i] = p[i, 1] - slope[i] * p[i, 0]
+            key[m] = -(4 * i + 3)
+            m += 1
+        else:
+            columns[m + 1] = 2 * i + 1
+            key[m], key[m + 1] = -(4 * i + 1), -(4 * i + 2)
+            m += 2
+    flat_p, flat_y = p.ravel(), y.ravel()
+    A = np.empty((m, m))
+    rhs = np.empty(m)
+    for r in range(m):
+        g = columns[r]
+        source = Wl[g]
+        value = flat_y[g] + rate[g // 2] if g % 2 == 0 else flat_y[g]
+        for j in dropped:  # separated contacts go to p = 0 exactly
+            value -= source[j] * flat_p[j]
+        for q in on:
+            if slide[q]:
+                value -= source[2 * q + 1] * shift[q]
+        for jj in range(m):
+            column = columns[jj]
+            A[r, jj] = source[column] + (fold[jj] * source[column + 1] if fold[jj] else 0.0)
+        rhs[r] = value
+    new = np.zeros((c, 2))
+    if _memo_solve(A, rhs, False, key[:m], memo) != 0:
+        return new, False
+    for r in range(m):  # rhs is now the step
+        g = columns[r]
+        new[g // 2, g % 2] = flat_p[g] - rhs[r]
+    for i in on:
+        if slide[i]:
+            new[i, 1] = slope[i] * new[i, 0]
     return new, True
 
 
