@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from softmj.core.delassus import UNKNOWN, contact_dofs, factor_memo, solve_step
+from softmj.core.delassus import UNKNOWN, contact_dofs, factor_memo, local_memo, solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import CouplingError
@@ -243,10 +243,13 @@ def solve_contacts(
     warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
     if memo is None or memo[1].size < c * dim:
         memo = factor_memo(c * dim)
-    options = (cap, rtol, max_iterations, newton_every, memo)
+    options = (cap, rtol, max_iterations, newton_every, memo, _NO_LOCAL)
     unknown = np.full(c, UNKNOWN, np.int64)
     dofs = contact_dofs(contacts.nodes, dim)
-    return _solved(context, contacts, dim, dofs, warm, warm_start is not None, unknown, options)
+    W = context.delassus(dofs) if c else _NO_FORCES
+    return _solved(
+        context, contacts, dim, dofs, warm, warm_start is not None, unknown, options, W, False
+    )
 
 
 def _push_out_cap(max_push_out_speed: float | None) -> float:
@@ -265,18 +268,22 @@ def _solved(
     newton_first: bool,
     statuses: np.ndarray,
     options: tuple,
+    W: np.ndarray,
+    block_kept: bool,
 ) -> ContactResult:
     """`solve_contacts` on checked arguments: the contacts' DOFs (`contact_dofs`), warm (c,
     dim) floats, the contacts' statuses in the last solve (c,) (softmj.core.delassus.UNKNOWN
-    if not known; overwritten with the new ones) and the options (cap on the push-out speed
-    [m/s], rtol, max_iterations, newton_every, a memo of room c dim)."""
+    if not known; overwritten with the new ones), the options (cap on the push-out speed
+    [m/s], rtol, max_iterations, newton_every, a factor memo of room c dim, a local memo),
+    the Delassus block W of the DOFs (`StepContext.delassus`) and whether it is the block
+    the local memo was made from (`softmj.core.delassus.solve_step`)."""
     c = contacts.nodes.size
     if c and contacts.normal.shape[1] != dim:
         raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
-    cap, rtol, max_iterations, newton_every, memo = options
+    cap, rtol, max_iterations, newton_every, memo, local = options
     if c:
         forces, force, sweeps, newton, residual = solve_step(
-            context.delassus(dofs),
+            W,
             contacts.normal,
             context.w_free,
             dofs,
@@ -293,6 +300,8 @@ def _solved(
             newton_first,
             memo,
             statuses,
+            block_kept,
+            local,
         )
     else:
         forces, force = np.zeros((0, dim)), np.zeros(context.w_free.size)
@@ -326,6 +335,7 @@ class ContactSolver:
     _obstacles: np.ndarray
     _memo: tuple[np.ndarray, ...]
     _options: tuple  # _solved's options, with _memo
+    _block: np.ndarray | None  # the last Delassus block (the local memo's)
     _statuses: np.ndarray
 
     def __init__(
@@ -371,7 +381,11 @@ class ContactSolver:
             self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
         if self._memo[1].size < c * dim:  # room to spare: contact sets vary
             self._use_memo(factor_memo(2 * c * dim))
-        result = _solved(context, contacts, dim, dofs, warm, True, self._statuses, self._options)
+        W = context.delassus(dofs)  # the same block while the contacts' DOFs stay
+        kept, self._block = W is self._block, W
+        result = _solved(
+            context, contacts, dim, dofs, warm, True, self._statuses, self._options, W, kept
+        )
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
@@ -382,13 +396,23 @@ class ContactSolver:
         contact resets every step)."""
         self._keys_last = self._nodes = self._obstacles = self._statuses = _NO_INTS
         self._forces = _NO_FORCES
+        self._block = None
         if self._memo is not _NO_MEMO:
             self._use_memo(_NO_MEMO)
 
     def _use_memo(self, memo: tuple[np.ndarray, ...]) -> None:
-        """Keep the Newton factor in `memo`, with the solve's options (made once per memo)."""
+        """Keep the Newton factor in `memo` and the contacts' operator in a local memo of the
+        same room, with the solve's options (made once per memo)."""
         self._memo = memo
-        self._options = (self._cap, self._rtol, self._max_iterations, DEFAULT_NEWTON_EVERY, memo)
+        local = _NO_LOCAL if memo is _NO_MEMO else local_memo(memo[1].size)
+        self._options = (
+            self._cap,
+            self._rtol,
+            self._max_iterations,
+            DEFAULT_NEWTON_EVERY,
+            memo,
+            local,
+        )
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -399,6 +423,7 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 # What a reset solver holds: empty and read-only (a solve replaces them before writing).
 _NO_INTS, _NO_FORCES = _read_only(np.zeros(0, np.int64)), _read_only(np.zeros((0, 0)))
 _NO_MEMO = tuple(_read_only(array) for array in factor_memo(0))
+_NO_LOCAL = local_memo(0)  # no room: each solve makes its operator afresh
 
 
 @numba.njit(cache=True)

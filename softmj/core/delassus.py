@@ -2,9 +2,9 @@
 
 Within an implicit step the contacts' relative velocities are affine in their forces,
 y = y0 + Wl p, with p and y of shape (c, d) in each contact's frame (n, t1, t2) and Wl the
-(k x k, k = c d) Delassus operator in those frames (`local_delassus`; `local_problem` builds
-Wl, y0 and the contacts not on held DOFs in one call); the end-of-step gap rate of contact i is
-y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
+(k x k, k = c d) Delassus operator in those frames (`local_delassus`; kept between the solves
+of a contact set whose block and normals stay, `_local_operator`); the end-of-step gap rate
+of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
 
 * `newton`: active-set (semismooth) Newton steps on the Alart-Curnier equations. The forces
   and velocities give each contact a status (separated, sticking, or sliding along a
@@ -92,7 +92,13 @@ def contact_frames(normal: np.ndarray) -> np.ndarray:
     tie), t2 = n x t1.
     """
     c, dim = normal.shape
-    frames = np.empty((c, dim, dim))
+    return _frames_into(normal, np.empty((c, dim, dim)))
+
+
+@numba.njit(cache=True)
+def _frames_into(normal: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """`contact_frames` written into frames (c, dim, dim); returns it."""
+    c, dim = normal.shape
     for i in range(c):
         x, y = normal[i, 0], normal[i, 1]
         frames[i, 0] = normal[i]
@@ -163,9 +169,15 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     contiguous loop), then each block of that row turned by frames[j] (no k x k
     intermediate).
     """
+    k = frames.shape[0] * frames.shape[1]
+    return _local_delassus_into(W, frames, np.empty((k, k)))
+
+
+@numba.njit(cache=True)
+def _local_delassus_into(W: np.ndarray, frames: np.ndarray, Wl: np.ndarray) -> np.ndarray:
+    """`local_delassus` written into Wl (k, k); returns it."""
     c, d = frames.shape[0], frames.shape[1]
     k = c * d
-    Wl = np.empty((k, k))
     left = np.empty(k)
     for i in range(c):
         s_i = i * d
@@ -194,17 +206,47 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     return Wl
 
 
+def local_memo(k: int) -> tuple[np.ndarray, ...]:
+    """Room for a contact set's frames and Delassus operator in them (up to k unknowns),
+    kept between solves (`_local_operator`): the number of contacts they are of (1,) (0:
+    none), their normals (k,), frames (k d) and operator (k, k), flat."""
+    return np.zeros(1, np.int64), np.zeros(k), np.zeros(3 * k), np.zeros(k * k)
+
+
 @numba.njit(cache=True)
-def local_problem(
-    W: np.ndarray, frames: np.ndarray, relative: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A step's contact problem in contact frames, in one compiled call: Wl = local_delassus(W,
-    frames), the free relative velocities y0 (c, d) in the frames of `relative` (c, d) (body
-    frame), and the contacts not on held DOFs: those whose normal compliance exceeds
-    HELD_COMPLIANCE times the largest (and 0)."""
-    Wl = local_delassus(W, frames)
-    y0 = _in_frames(frames, relative)
-    c, d = relative.shape
+def _local_operator(
+    W: np.ndarray, normal: np.ndarray, block_kept: bool, local
+) -> tuple[np.ndarray, np.ndarray]:
+    """The contacts' frames (c, d, d) of their normals (c, d) and W (k, k) in them
+    (`contact_frames`, `local_delassus`), made in the room of `local` (a `local_memo`) and
+    kept there: when W is the block they were made from (block_kept) and the normals are
+    the same to the bit (a contact set at rest on a plane, say), they are taken as they are."""
+    held, normals, frames_room, operator = local
+    c, d = normal.shape
+    k = c * d
+    if k * k > operator.size:  # no room: made afresh, not kept
+        held[0] = 0
+        frames = contact_frames(normal)
+        return frames, local_delassus(W, frames)
+    frames = frames_room[: k * d].reshape((c, d, d))
+    Wl = operator[: k * k].reshape((k, k))
+    same = block_kept and held[0] == c
+    for i in range(c):
+        for a in range(d):
+            same = same and normals[i * d + a] == normal[i, a]
+            normals[i * d + a] = normal[i, a]
+    if not same:
+        _frames_into(normal, frames)
+        _local_delassus_into(W, frames, Wl)
+        held[0] = c
+    return frames, Wl
+
+
+@numba.njit(cache=True)
+def _live(Wl: np.ndarray, d: int) -> np.ndarray:
+    """The contacts not on held DOFs: those whose normal compliance exceeds HELD_COMPLIANCE
+    times the largest (and 0)."""
+    c = Wl.shape[0] // d
     largest = 0.0
     for i in range(c):
         largest = max(largest, Wl[i * d, i * d])
@@ -214,7 +256,7 @@ def local_problem(
         if Wl[i * d, i * d] > HELD_COMPLIANCE * largest:
             live[count] = i
             count += 1
-    return Wl, y0, live[:count]
+    return live[:count]
 
 
 class Delassus:
@@ -1133,6 +1175,8 @@ def solve_step(
     newton_first: bool,
     memo,
     statuses: np.ndarray,
+    block_kept: bool,
+    local,
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """One step's contacts from body-frame data, in one compiled call.
 
@@ -1144,10 +1188,12 @@ def solve_step(
     [N]), memo a `factor_memo` of at least c d unknowns (the Newton factor, kept for the
     next solve of the same contacts) and statuses (c,) each contact's status in the last
     solve of the same contacts (UNKNOWN if not known), overwritten with their statuses at the
-    solution. In the frames of the normals (`contact_frames`), the contacts not on held DOFs
-    (`local_problem`) are solved by `solve`, its first Newton step on the statuses given;
-    returns the forces on the body (c, d) in the body frame (zero on held DOFs), the nodal
-    force (n,), the PGS sweeps, the Newton steps and the relative residual.
+    solution. In the frames of the normals (`contact_frames`; with W in them kept in `local`,
+    a `local_memo`, for the next solve: reused if W is the same block, block_kept, with the
+    same normals), the contacts not on held DOFs (`_live`) are solved by `solve`, its first
+    Newton step on the statuses given; returns the forces on the body (c, d) in the body
+    frame (zero on held DOFs), the nodal force (n,), the PGS sweeps, the Newton steps and the
+    relative residual.
     """
     c, d = normal.shape
     relative = np.empty((c, d))
@@ -1156,8 +1202,9 @@ def solve_step(
         for a in range(d):
             relative[i, a] = w_free[dofs[i * d + a]] - obstacle_velocity[i, a]
         rate[i] = max(gap[i] / dt, -max_push_out)
-    frames = contact_frames(normal)
-    Wl, y0, live = local_problem(W, frames, relative)
+    frames, Wl = _local_operator(W, normal, block_kept, local)
+    y0 = _in_frames(frames, relative)
+    live = _live(Wl, d)
     forces = np.zeros((c, d))
     force = np.zeros(w_free.size)
     given = statuses[live]
