@@ -193,3 +193,28 @@ def test_implicit_gap_on_the_push_is_first_order_damping(push_runs):
     coarse = relative_error(push_runs["implicit(2dt)"], push_runs["radau"])
     fine = relative_error(push_runs["implicit"], push_runs["radau"])
     assert 1.4 < coarse / fine < 2.2, (coarse, fine)
+
+
+def test_a_constraint_set_met_again_steps_on_its_kept_factorization() -> None:
+    """A clamp on the top held for a while, then gone (fix with an end time): the step after
+    it uses the factorization made before it (no third one), and the run matches one whose
+    integrator factors every set afresh (a new integrator per phase), to the bit."""
+    from softmj.core.integrators.implicit import Implicit
+
+    top = MESH.nodes_in_box((-1.0, HEIGHT - 1e-9), (1.0, HEIGHT + 1e-9))
+
+    def run(fresh: bool) -> tuple[np.ndarray, int]:
+        sim = smooth_simulation("implicit", 1e-3)
+        sim.fix("clamp", top, start=0.005, end=0.012)
+        made = 0
+        for step in range(20):
+            if fresh and step in (5, 12):  # a new integrator: nothing kept
+                made += sim.integrator.factorizations
+                sim.integrator = Implicit(1.0)
+            sim.step()
+        return sim.state.u, made + sim.integrator.factorizations
+
+    kept, made_kept = run(fresh=False)
+    fresh, made_fresh = run(fresh=True)
+    assert (made_kept, made_fresh) == (2, 3)
+    np.testing.assert_array_equal(kept, fresh)

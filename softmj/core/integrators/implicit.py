@@ -21,7 +21,8 @@ trapezoidal rule: second order, conserves elastic energy, but only A-stable: a s
 out of balance (a step load on a quasi-static Maxwell body, a sudden release) rings with a
 growth factor near -1 + h/(3 tau) per step instead of decaying, so keep it for smooth loading.
 For a fixed dt and constraint set the matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m)
-is constant: it is factorized once.
+is constant: it is factorized once, and the last few factorizations are kept (a grasp and
+its release return to the set before).
 
 Constrained DOFs are eliminated, not added as multiplier rows: the lecture's Baumgarte law
 e'' + 2 alpha e' + alpha^2 e = 0, discretized by backward differences of e = u_p - b, fixes
@@ -48,6 +49,9 @@ from softmj.errors import SolverError
 
 #: Below this h/tau, phi functions use their Taylor series (cancellation otherwise).
 SERIES_BELOW = 1e-4
+#: Factorizations an integrator keeps (by dt and constraint set), with their response rows:
+#: a body returning to a constraint set it had (a grasp released) steps on at once.
+FACTORIZATIONS_KEPT = 3
 #: Largest k n (contact DOFs times body DOFs: 1 MB of rows) for which the contact correction
 #: combines cached response rows; above it a back-substitution reads less memory.
 ROWS_COMBINED_UP_TO = 2**17
@@ -325,13 +329,25 @@ class Implicit:
             raise SolverError(f"theta must be in [0.5, 1], got {theta!r}")
         self.theta = float(theta)
         self.name = "implicit" if self.theta == 1.0 else f"implicit(theta={self.theta:g})"
-        self._factored: _Factored | None = None
+        self._factored: _Factored | None = None  # the last step's
+        self._kept: dict[tuple, _Factored] = {}  # the last FACTORIZATIONS_KEPT, oldest first
         self.factorizations = 0
 
     def _prepare(self, problem: Problem, dt: float, active: ActiveSet) -> _Factored:
         key = (dt, active.key, problem.inertia, id(problem.body))
         if self._factored is not None and self._factored.key == key:
             return self._factored
+        kept = self._kept.pop(key, None)  # e.g. the set before a grasp, after its release
+        if kept is None:
+            kept = self._factorize(problem, dt, active, key)
+        self._kept[key] = self._factored = kept
+        while len(self._kept) > FACTORIZATIONS_KEPT:
+            del self._kept[next(iter(self._kept))]
+        return kept
+
+    def _factorize(self, problem: Problem, dt: float, active: ActiveSet, key: tuple) -> _Factored:
+        """S for this dt and constraint set, partitioned and factored (with no response
+        rows solved yet)."""
         body, theta = problem.body, self.theta
         taus = body.mode_taus
         x = dt / taus if taus.size else np.zeros(0)
@@ -358,7 +374,7 @@ class Implicit:
             S_free[:, free], f"body {body.name!r} (dt={dt}, constraints {list(active.names)})"
         )
         self.factorizations += 1
-        self._factored = _Factored(
+        return _Factored(
             key,
             S,
             K,
@@ -376,7 +392,6 @@ class Implicit:
             mean_zeta,
             mean_w,
         )
-        return self._factored
 
     def step(
         self,
