@@ -57,6 +57,39 @@ def test_local_delassus_is_the_operator_in_the_contact_frames(d: int) -> None:
     np.testing.assert_allclose(local_delassus(W, frames), T @ W @ T.T, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_kept_local_operator_is_the_operator_made_afresh_to_the_bit(d: int) -> None:
+    """The operator a solver keeps between solves of the same block (`_local_operator`):
+    unchanged, after two contacts' normals moved (their rows and columns made anew), after
+    most moved, and for another block, it is `local_delassus` of `contact_frames` made
+    afresh, bit for bit."""
+    rng = np.random.default_rng(40 + d)
+    c = 12
+    B = rng.standard_normal((c * d, c * d))
+    W, other = B @ B.T, B.T @ B
+
+    def normals() -> np.ndarray:
+        n = rng.standard_normal((c, d))
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    local = delassus.local_memo(2 * c * d)
+    normal = normals()
+    for block, kept, change in (
+        (W, False, 0),
+        (W, True, 0),
+        (W, True, 2),
+        (W, True, 9),
+        (other, False, 0),
+    ):
+        normal = normal.copy()
+        moved = rng.choice(c, change, replace=False)
+        normal[moved] = normals()[moved]
+        frames, Wl = delassus._local_operator(block, normal, kept, local)
+        expected_frames = contact_frames(normal)
+        np.testing.assert_array_equal(frames, expected_frames)
+        np.testing.assert_array_equal(Wl, local_delassus(block, expected_frames))
+
+
 def check_solution(local: Delassus, p: np.ndarray, tol: float) -> None:
     """Signorini and Coulomb at forces p, to tol [m/s] in velocity."""
     y = local.velocity(p)

@@ -169,17 +169,20 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
     contiguous loop), then each block of that row turned by frames[j] (no k x k
     intermediate).
     """
-    k = frames.shape[0] * frames.shape[1]
-    return _local_delassus_into(W, frames, np.empty((k, k)))
+    c = frames.shape[0]
+    k = c * frames.shape[1]
+    return _local_delassus_into(W, frames, np.empty((k, k)), np.arange(c))
 
 
 @numba.njit(cache=True)
-def _local_delassus_into(W: np.ndarray, frames: np.ndarray, Wl: np.ndarray) -> np.ndarray:
-    """`local_delassus` written into Wl (k, k); returns it."""
+def _local_delassus_into(
+    W: np.ndarray, frames: np.ndarray, Wl: np.ndarray, contacts: np.ndarray
+) -> np.ndarray:
+    """`local_delassus`'s rows of these contacts written into Wl (k, k); returns it."""
     c, d = frames.shape[0], frames.shape[1]
     k = c * d
     left = np.empty(k)
-    for i in range(c):
+    for i in contacts:
         s_i = i * d
         for a in range(d):
             out = Wl[s_i + a]
@@ -206,6 +209,34 @@ def _local_delassus_into(W: np.ndarray, frames: np.ndarray, Wl: np.ndarray) -> n
     return Wl
 
 
+@numba.njit(cache=True)
+def _local_delassus_columns(
+    W: np.ndarray, frames: np.ndarray, Wl: np.ndarray, changed: np.ndarray, kept: np.ndarray
+) -> None:
+    """Wl's entries in the rows of the `kept` contacts and the columns of the `changed` ones,
+    as `_local_delassus_into` makes them (the same sums: the same values to the bit)."""
+    d = frames.shape[1]
+    for i in kept:
+        s_i = i * d
+        for a in range(d):
+            out = Wl[s_i + a]
+            for j in changed:
+                s = j * d
+                if d == 2:
+                    f0, f1 = frames[i, a, 0], frames[i, a, 1]
+                    x = f0 * W[s_i, s] + f1 * W[s_i + 1, s]
+                    y = f0 * W[s_i, s + 1] + f1 * W[s_i + 1, s + 1]
+                    out[s] = x * frames[j, 0, 0] + y * frames[j, 0, 1]
+                    out[s + 1] = x * frames[j, 1, 0] + y * frames[j, 1, 1]
+                else:
+                    f0, f1, f2 = frames[i, a, 0], frames[i, a, 1], frames[i, a, 2]
+                    x = f0 * W[s_i, s] + f1 * W[s_i + 1, s] + f2 * W[s_i + 2, s]
+                    y = f0 * W[s_i, s + 1] + f1 * W[s_i + 1, s + 1] + f2 * W[s_i + 2, s + 1]
+                    z = f0 * W[s_i, s + 2] + f1 * W[s_i + 1, s + 2] + f2 * W[s_i + 2, s + 2]
+                    for b in range(3):
+                        out[s + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
+
+
 def local_memo(k: int) -> tuple[np.ndarray, ...]:
     """Room for a contact set's frames and Delassus operator in them (up to k unknowns),
     kept between solves (`_local_operator`): the number of contacts they are of (1,) (0:
@@ -219,8 +250,9 @@ def _local_operator(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The contacts' frames (c, d, d) of their normals (c, d) and W (k, k) in them
     (`contact_frames`, `local_delassus`), made in the room of `local` (a `local_memo`) and
-    kept there: when W is the block they were made from (block_kept) and the normals are
-    the same to the bit (a contact set at rest on a plane, say), they are taken as they are."""
+    kept there. When W is the block they were made from (block_kept), only the contacts whose
+    normals changed (to the bit) are made anew, their rows and columns (a set at rest on a
+    plane: none; a finger pressing on it: its few), unless they are most."""
     held, normals, frames_room, operator = local
     c, d = normal.shape
     k = c * d
@@ -230,15 +262,29 @@ def _local_operator(
         return frames, local_delassus(W, frames)
     frames = frames_room[: k * d].reshape((c, d, d))
     Wl = operator[: k * k].reshape((k, k))
-    same = block_kept and held[0] == c
+    changed, kept = np.empty(c, np.int64), np.empty(c, np.int64)
+    n_changed = n_kept = 0
     for i in range(c):
+        same = True
         for a in range(d):
             same = same and normals[i * d + a] == normal[i, a]
             normals[i * d + a] = normal[i, a]
-    if not same:
+        if same:
+            kept[n_kept] = i
+            n_kept += 1
+        else:
+            changed[n_changed] = i
+            n_changed += 1
+    if not (block_kept and held[0] == c) or 2 * n_changed > c:
         _frames_into(normal, frames)
-        _local_delassus_into(W, frames, Wl)
-        held[0] = c
+        _local_delassus_into(W, frames, Wl, np.arange(c))
+    elif n_changed:
+        changed = changed[:n_changed]
+        for i in changed:
+            _frames_into(normal[i : i + 1], frames[i : i + 1])
+        _local_delassus_into(W, frames, Wl, changed)
+        _local_delassus_columns(W, frames, Wl, changed, kept[:n_kept])
+    held[0] = c
     return frames, Wl
 
 
