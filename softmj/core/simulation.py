@@ -97,6 +97,11 @@ class Simulation:
     def body(self) -> Body:
         return self.problem.body
 
+    @property
+    def runaway(self) -> float:
+        """The displacement [m] past which the body counts as running away (diverged)."""
+        return self._runaway
+
     # Constraints and loads -------------------------------------------------------------------
 
     def add_constraint(self, name: str, constraint: Constraint) -> None:

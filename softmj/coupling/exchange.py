@@ -103,7 +103,7 @@ def body_step(
         record_state: keep the displacement u in the record.
     """
     placement, state = soft.placement, soft.state
-    body = (soft.spec.body.mesh.points, state.u, placement.frame, placement.position)
+    body = (soft.rest, state.u, placement.frame, placement.position)
     grasps = _held(soft, state.multipliers)
     nbody = xipos.shape[0]
     received, counts = np.zeros((nbody, 6)), np.zeros(nbody, np.int64)

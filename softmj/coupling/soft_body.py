@@ -20,6 +20,7 @@ from softmj.core.contact import ContactSet, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.core.problem import DEFAULT_ALPHA, State
 from softmj.core.simulation import Simulation
+from softmj.core.validate import largest_magnitude
 from softmj.coupling.detect import Detector
 from softmj.coupling.grasp import Grasp, Grip
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
@@ -217,7 +218,10 @@ class SoftBody:
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
-        (checked before the contact solve, which would overflow on it)."""
+        (checked before the contact solve, which would overflow on it): one compiled pass
+        and a comparison while it does not (every contact step)."""
+        if largest_magnitude(context.w_free) * context.dt <= self.sim.runaway:
+            return
         self.sim.runaway_check(
             context.state.step + 1,
             context.t0 + context.dt,
