@@ -7,10 +7,11 @@ the ratios are fair on a noisy machine:
    through their own `run`): the per-step split of `CoSimulation.timings` (MuJoCo step,
    contact detection, soft solve with the contacts, exchange), the coupling step over the
    bare soft step of the same body (the same Body stepped alone, gravity on, no contact),
-   also with the same scenario played alone (no measurements between the steps, as the bare
-   step is timed), and the grasp-lift's real-time factor (simulated time / wall time of the
-   whole run); without --quick also the push on two finer meshes, to show how the ratio
-   goes with size.
+   also with the same scenario played alone (no measurements between the steps and the
+   first, factorizing, step left out, as the bare step is timed; the factorizations at
+   grasps and releases count), and the grasp-lift's real-time factor (simulated time /
+   wall time of the whole run); without --quick also the push on two finer meshes, to show
+   how the ratio goes with size.
 2. MuJoCo's own flex beside softmj: the same elastic tet mesh (a block with its base
    pinned) pushed by models/pusher.xml's finger along the same servo targets at the same
    dt, MuJoCo as a raw ``<flex dim="3">`` (built by `softmj.bench.flex.flex_xml`, contacts
@@ -45,7 +46,7 @@ from softmj.core.body import Body
 from softmj.core.meshgen import box
 from softmj.core.rheology import Elastic, KelvinVoigt
 from softmj.core.simulation import Simulation
-from softmj.coupling import CoSimulation, Phase, ScenarioRunner, SoftBodySpec
+from softmj.coupling import CoSimulation, Phase, ScenarioRunner, SoftBodySpec, Timings
 from softmj.errors import DivergenceError, SoftMJError
 from softmj.resources import model_path
 
@@ -97,8 +98,17 @@ def bare_step_seconds(cosim: CoSimulation, body: str, steps: int = 300) -> float
 
 def scenario_alone_ms(cosim: CoSimulation, phases: list[Phase]) -> float:
     """ms per coupling step of a scenario played with nothing else between the steps (the
-    examples measure their results every step, which cools the caches of the next)."""
-    ScenarioRunner(cosim, phases).run()
+    examples measure their results every step, which cools the caches of the next), after
+    its first step, which factors the body's matrix, as the bare step is timed after its
+    factorizing one (later factorizations, at grasps and releases, are counted)."""
+    runner = ScenarioRunner(cosim, phases)
+    steps = int(round(runner.scenario.duration / cosim.dt))
+    runner.apply()
+    cosim.step()
+    cosim.timings = Timings()
+    for _ in range(steps - 1):
+        runner.apply()
+        cosim.step()
     return cosim.timings.per_step_ms()["total"]
 
 
