@@ -335,7 +335,8 @@ class ContactSolver:
     _obstacles: np.ndarray
     _memo: tuple[np.ndarray, ...]
     _options: tuple  # _solved's options, with _memo
-    _block: np.ndarray | None  # the last Delassus block (the local memo's)
+    _block: np.ndarray | None  # the last Delassus block (the local memo's) ...
+    _factorization: object  # ... and the factorization it came from (StepContext)
     _statuses: np.ndarray
 
     def __init__(
@@ -381,8 +382,11 @@ class ContactSolver:
             self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
         if self._memo[1].size < c * dim:  # room to spare: contact sets vary
             self._use_memo(factor_memo(2 * c * dim))
-        W = context.delassus(dofs)  # the same block while the contacts' DOFs stay
-        kept, self._block = W is self._block, W
+        # the same contacts in the same order on the same factorization: the same block
+        kept = warm is self._forces and context.factorization is self._factorization
+        W = self._block if kept else context.delassus(dofs)
+        kept = kept or W is self._block  # (the factorization keeps the last block it made)
+        self._block, self._factorization = W, context.factorization
         result = _solved(
             context, contacts, dim, dofs, warm, True, self._statuses, self._options, W, kept
         )
@@ -396,7 +400,7 @@ class ContactSolver:
         contact resets every step)."""
         self._keys_last = self._nodes = self._obstacles = self._statuses = _NO_INTS
         self._forces = _NO_FORCES
-        self._block = None
+        self._block = self._factorization = None
         if self._memo is not _NO_MEMO:
             self._use_memo(_NO_MEMO)
 

@@ -306,6 +306,8 @@ class StepContext(NamedTuple):
             each of those DOFs (forces act at the theta point of the step).
         delassus: `delassus(dofs)` -> (k, k), the rows of `response(dofs)` at those DOFs
             (what a contact solver needs, without gathering full columns).
+        factorization: the same object while dt and the constraint set stay (the responses
+            come from one factorization): a solver of the same contacts may keep its block.
     """
 
     t0: float
@@ -315,6 +317,7 @@ class StepContext(NamedTuple):
     w_free: np.ndarray
     response: Callable[[np.ndarray], np.ndarray]
     delassus: Callable[[np.ndarray], np.ndarray]
+    factorization: object
 
 
 #: A contact solver returns the contact forces on the body [N], shape (n_dofs,).
@@ -464,6 +467,7 @@ class Implicit:
                 w.copy(),
                 lambda dofs: fac.response(dofs, hth),
                 lambda dofs: fac.delassus(dofs, hth),
+                fac,
             )
             contact_force = np.ascontiguousarray(contact(context), dtype=float)
             if contact_force.shape != w.shape:
