@@ -382,10 +382,12 @@ class ContactSolver:
             self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
         if self._memo[1].size < c * dim:  # room to spare: contact sets vary
             self._use_memo(factor_memo(2 * c * dim))
-        # the same contacts in the same order on the same factorization: the same block
-        kept = warm is self._forces and context.factorization is self._factorization
-        W = self._block if kept else context.delassus(dofs)
-        kept = kept or W is self._block  # (the factorization keeps the last block it made)
+        last, same_factorization = self._block, context.factorization is self._factorization
+        if last is not None and warm is self._forces and same_factorization:
+            W, kept = last, True  # the same contacts, in order, on the same factorization
+        else:
+            W = context.delassus(dofs)
+            kept = W is last  # the factorization keeps the last block it made
         self._block, self._factorization = W, context.factorization
         result = _solved(
             context, contacts, dim, dofs, warm, True, self._statuses, self._options, W, kept

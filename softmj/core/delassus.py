@@ -280,8 +280,8 @@ def _local_operator(
         _local_delassus_into(W, frames, Wl, np.arange(c))
     elif n_changed:
         changed = changed[:n_changed]
-        for i in changed:
-            _frames_into(normal[i : i + 1], frames[i : i + 1])
+        for moved in changed:
+            _frames_into(normal[moved : moved + 1], frames[moved : moved + 1])
         _local_delassus_into(W, frames, Wl, changed)
         _local_delassus_columns(W, frames, Wl, changed, kept[:n_kept])
     held[0] = c
