@@ -164,6 +164,23 @@ def geom_table(geoms: Sequence[GeomInfo]) -> GeomTable:
 
 
 @numba.njit(cache=True)
+def _reach(
+    linear: np.ndarray,
+    angular: np.ndarray,
+    g: int,
+    rbound: float,
+    margin: float,
+    dt: float,
+    speed: float,
+) -> float:
+    """Geom g's margin [m] grown with its speed (linear, angular (g, 3); bounding radius
+    rbound) and the nodes' largest speed (module docstring)."""
+    lin = math.sqrt(linear[g, 0] ** 2 + linear[g, 1] ** 2 + linear[g, 2] ** 2)
+    ang = math.sqrt(angular[g, 0] ** 2 + angular[g, 1] ** 2 + angular[g, 2] ** 2)
+    return margin + 2.0 * dt * (lin + ang * rbound + speed)
+
+
+@numba.njit(cache=True)
 def _pairs(body, shapes, motion):
     """Every (geom, node) pair: the node's offset from the geom origin (world axes) and its
     local coordinates (geom axes), each (g, k, 3); whether it is near, (g, k): within reach of
@@ -200,9 +217,7 @@ def _pairs(body, shapes, motion):
     local = np.empty((g_count, k, 3))
     near = np.empty((g_count, k), np.bool_)
     for g in range(g_count):
-        lin = math.sqrt(linear[g, 0] ** 2 + linear[g, 1] ** 2 + linear[g, 2] ** 2)
-        ang = math.sqrt(angular[g, 0] ** 2 + angular[g, 1] ** 2 + angular[g, 2] ** 2)
-        r = reach[g] = margin + 2.0 * dt * (lin + ang * rbound[g] + speed)
+        r = reach[g] = _reach(linear, angular, g, rbound[g], margin, dt, speed)
         radius = rbound[g] + r
         for a in range(k):
             for i in range(3):
@@ -447,9 +462,7 @@ def _stays_clear(
                 turned += (rotation[g, i, j] - axes[g, i, j]) ** 2
         if kinds[g] == PLANE and turned != 0.0:
             return False
-        lin = math.sqrt(linear[g, 0] ** 2 + linear[g, 1] ** 2 + linear[g, 2] ** 2)
-        ang = math.sqrt(angular[g, 0] ** 2 + angular[g, 1] ** 2 + angular[g, 2] ** 2)
-        reach = margin + 2.0 * dt * (lin + ang * rbound[g] + fastest)
+        reach = _reach(linear, angular, g, rbound[g], margin, dt, fastest)
         fallen = moved + math.sqrt(shift) + math.sqrt(turned) * rbound[g]
         if not clearance[g] - fallen >= reach:  # NaN: not clear
             return False
