@@ -69,7 +69,8 @@ class Grip:
         self._rest = np.ascontiguousarray(rest[self.nodes], dtype=float)
         self._frame, self._origin = placement.frame, placement.position
         f = self.fingers.size
-        self.move(0.0, np.zeros((f, 3)), np.tile(np.eye(3), (f, 1, 1)), np.zeros((f, 3)))
+        still = np.zeros((f, 3))
+        self.move(0.0, still, np.tile(np.eye(3), (f, 1, 1)), still, still)
         for array in (self.nodes, self.geoms, self.bodies, self.fingers):
             array.setflags(write=False)
 
@@ -79,13 +80,11 @@ class Grip:
         position: np.ndarray,
         rotation: np.ndarray,
         linear: np.ndarray,
-        angular: np.ndarray | None = None,
+        angular: np.ndarray,
     ) -> None:
         """Take the fingers' pose and velocity at time t [s]: positions (f, 3) [m], axes
         (f, 3, 3), linear velocities of the frame origins (f, 3) [m/s] and angular ones
-        (f, 3) [rad/s] (zero if None), in `fingers` order; the targets follow from them."""
-        if angular is None:
-            angular = np.zeros_like(linear)
+        (f, 3) [rad/s], in `fingers` order; the targets follow from them."""
         self._motion = (t, position, rotation, linear, angular)
 
     def displacement(self, t: float) -> np.ndarray:
