@@ -27,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from softmj import Body, Elastic, KelvinVoigt, Maxwell, ThreeElement, rectangle
+from softmj import Body, Elastic, KelvinVoigt, Maxwell, Placement, ThreeElement, rectangle
 from softmj.coupling import (
     CoSimulation,
     Phase,
-    Placement,
     ScenarioRunner,
     SoftBodySpec,
     action_reaction_mismatch,

@@ -1,6 +1,6 @@
 """softmj: rheological soft bodies with linear finite elements, co-simulated with MuJoCo.
 
-The FE core (this namespace) imports numpy and scipy only. The MuJoCo coupling lives in
+The FE core (this namespace) imports neither mujoco nor rerun. The MuJoCo coupling lives in
 `softmj.coupling`, rerun recording in `softmj.recording`; neither is imported here.
 """
 
@@ -10,6 +10,7 @@ from softmj.core.integrators import INTEGRATORS, make_integrator
 from softmj.core.mesh import Mesh
 from softmj.core.meshgen import box, cylinder, disk, rectangle
 from softmj.core.outputs import element_strain, element_stress, von_mises
+from softmj.core.placement import Placement, rotation_about
 from softmj.core.problem import State
 from softmj.core.rheology import (
     Dashpot,
@@ -29,6 +30,7 @@ from softmj.core.rheology import (
 from softmj.core.simulation import Records, Simulation
 from softmj.errors import (
     ConstraintError,
+    ContactError,
     CouplingError,
     DivergenceError,
     MaterialError,
@@ -54,6 +56,7 @@ __all__ = [
     "Body",
     "Constraint",
     "ConstraintError",
+    "ContactError",
     "CouplingError",
     "Dashpot",
     "DivergenceError",
@@ -69,6 +72,7 @@ __all__ = [
     "Mesh",
     "MeshError",
     "PiecewiseLinear",
+    "Placement",
     "Records",
     "SceneError",
     "Simulation",
@@ -88,6 +92,7 @@ __all__ = [
     "make_integrator",
     "read_mesh",
     "rectangle",
+    "rotation_about",
     "von_mises",
     "write_mesh",
 ]

@@ -1,4 +1,9 @@
-"""The exception tree of softmj: one root, one subclass per layer that can refuse input."""
+"""The exception tree of softmj: one root, one subclass per kind of input a layer refuses.
+
+The FE core raises Mesh-, Material-, Constraint-, Contact- and SolverError; the MuJoCo
+coupling CouplingError; the scene loader SceneError, which wraps the others with the file
+and key they came from.
+"""
 
 
 class SoftMJError(Exception):
@@ -23,6 +28,11 @@ class SolverError(SoftMJError, RuntimeError):
 
 class DivergenceError(SolverError):
     """The state stopped being finite or blew up; names the body, step and quantity."""
+
+
+class ContactError(SoftMJError, ValueError):
+    """Contact input the FE core refuses: a contact set, an obstacle, a shape, a body's
+    placement in the world, or a contact-solver option is malformed or out of range."""
 
 
 class CouplingError(SoftMJError, ValueError):

@@ -31,7 +31,7 @@ from softmj.core.shapes import (
     to_world,
     vectors_to_world,
 )
-from softmj.errors import CouplingError
+from softmj.errors import ContactError
 
 G = 9.81
 ROT_Y_90 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # local z -> world +x
@@ -184,11 +184,11 @@ def test_normals_are_unit_and_equal_the_distance_gradient(kind, size) -> None:
 
 
 def test_unknown_kind_lists_valid_kinds() -> None:
-    with pytest.raises(CouplingError, match="valid kinds.*'sphere'.*'convex'"):
+    with pytest.raises(ContactError, match="valid kinds.*'sphere'.*'convex'"):
         signed_distance("torus", np.ones(3), np.zeros((1, 3)))
-    with pytest.raises(CouplingError, match="valid kinds"):
+    with pytest.raises(ContactError, match="valid kinds"):
         StaticObstacle(kind="mesh")
-    with pytest.raises(CouplingError, match="sphere size needs 1 positive"):
+    with pytest.raises(ContactError, match="sphere size needs 1 positive"):
         signed_distance("sphere", np.zeros(3), np.zeros((1, 3)))
     assert set(KINDS) == {"plane", "sphere", "capsule", "box", "cylinder", "ellipsoid", "convex"}
 
@@ -651,11 +651,11 @@ def test_contact_set_validation_and_candidates() -> None:
         obstacle=[0, 0],
     )
     assert ContactSet(**good).size == 2
-    with pytest.raises(CouplingError, match="unit"):
+    with pytest.raises(ContactError, match="unit"):
         ContactSet(**{**good, "normal": [[0.0, 2.0], [0.0, 1.0]]})
-    with pytest.raises(CouplingError, match="gap must have shape"):
+    with pytest.raises(ContactError, match="gap must have shape"):
         ContactSet(**{**good, "gap": [0.0]})
-    with pytest.raises(CouplingError, match="friction must be >= 0"):
+    with pytest.raises(ContactError, match="friction must be >= 0"):
         ContactSet(**{**good, "friction": [-0.1, 0.1]})
-    with pytest.raises(CouplingError, match="orthonormal"):
+    with pytest.raises(ContactError, match="orthonormal"):
         StaticObstacle(kind="plane", rotation=2 * np.eye(3))

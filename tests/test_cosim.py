@@ -10,17 +10,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from softmj import Body, Elastic, KelvinVoigt, box, rectangle
+from softmj import Body, Elastic, KelvinVoigt, Placement, box, rectangle, rotation_about
 from softmj.coupling import (
     CoSimulation,
     Phase,
-    Placement,
     ScenarioRunner,
     SoftBodySpec,
     action_reaction_mismatch,
-    rotation_about,
 )
-from softmj.errors import CouplingError, DivergenceError
+from softmj.errors import ContactError, CouplingError, DivergenceError
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -56,9 +54,9 @@ def test_planar_placement_maps_core_xy_to_world_xz() -> None:
     np.testing.assert_allclose(placement.gravity([0, 0, -9.81]), [0.0, -9.81])
     turned = Placement.planar(angle=np.pi / 2)  # core x -> world -z (right-hand rule about y)
     np.testing.assert_allclose(turned.vectors_to_world([[1.0, 0.0]]), [[0, 0, -1]], atol=1e-15)
-    with pytest.raises(CouplingError, match="rotation must be about world y"):
+    with pytest.raises(ContactError, match="rotation must be about world y"):
         Placement(dim=2, rotation=rotation_about([1, 0, 0], 0.3))
-    with pytest.raises(CouplingError, match="proper rotation"):
+    with pytest.raises(ContactError, match="proper rotation"):
         Placement(dim=3, rotation=np.diag([1.0, 1.0, -1.0]))
     rotated = Placement(dim=3, position=np.ones(3), rotation=rotation_about([0, 0, 1], 0.7))
     points = np.random.default_rng(1).standard_normal((5, 3))

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
+from softmj.core.placement import Placement, rotation_about
 from softmj.core.shapes import (
     KINDS,
     Hull,
@@ -32,7 +33,6 @@ from softmj.core.shapes import (
 )
 from softmj.coupling.detect import MIN_IN_PLANE, GeomStates, find_candidates
 from softmj.coupling.mujoco_side import GeomInfo
-from softmj.coupling.placement import Placement, rotation_about
 
 
 class GeomState(NamedTuple):

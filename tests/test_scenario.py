@@ -16,7 +16,7 @@ from softmj.coupling.scenario import (
     weight,
     weight_rate,
 )
-from softmj.errors import CouplingError, SceneError
+from softmj.errors import CouplingError
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 
@@ -51,7 +51,7 @@ def test_interpolation_endpoints_symmetry_and_clipping() -> None:
 
 
 def test_unknown_interpolation_lists_valid() -> None:
-    with pytest.raises(SceneError, match=r"unknown interpolation 'cubic'.*'linear', 'smooth'"):
+    with pytest.raises(CouplingError, match=r"unknown interpolation 'cubic'.*'linear', 'smooth'"):
         Phase(1.0, interpolation="cubic")
 
 
@@ -73,15 +73,15 @@ def test_phase_and_scenario_python_api() -> None:
 
 
 def test_phase_validation_messages() -> None:
-    with pytest.raises(SceneError, match="duration must be > 0 s, got -1"):
+    with pytest.raises(CouplingError, match="duration must be > 0 s, got -1"):
         Phase(-1)
-    with pytest.raises(SceneError, match="target 'act_z' must be finite"):
+    with pytest.raises(CouplingError, match="target 'act_z' must be finite"):
         Phase(1.0, targets={"act_z": float("nan")})
-    with pytest.raises(SceneError, match="grasp event at 2.0 s is past the phase end"):
+    with pytest.raises(CouplingError, match="grasp event at 2.0 s is past the phase end"):
         Phase(1.0, events=[Grasp("pad", at=2.0)])
-    with pytest.raises(SceneError, match="only grasp events take a force threshold"):
+    with pytest.raises(CouplingError, match="only grasp events take a force threshold"):
         Event(kind="release", geoms=("pad",), threshold=3.0)
-    with pytest.raises(SceneError, match="event kind must be one of"):
+    with pytest.raises(CouplingError, match="event kind must be one of"):
         Event(kind="squeeze", geoms=("pad",))
 
 
@@ -135,7 +135,7 @@ def test_plain_data_threshold_grasp() -> None:
     ],
 )
 def test_plain_data_errors_name_phase_and_key(data: object, message: str) -> None:
-    with pytest.raises(SceneError, match=message):
+    with pytest.raises(CouplingError, match=message):
         Scenario.from_data(data)
 
 
@@ -152,7 +152,7 @@ def test_unknown_target_lists_valid_actuators() -> None:
     assert "valid actuator names: ['act_x', 'act_z', 'act_open']" in text
     with pytest.raises(CouplingError, match=r"unknown geom 'pad_middle'.*'pad_left'"):
         ScenarioRunner(cosim, [{"duration": 1.0, "grasp": ["pad_middle"]}])
-    with pytest.raises(SceneError, match="an actuator target is one number"):
+    with pytest.raises(CouplingError, match="an actuator target is one number"):
         ScenarioRunner(cosim, [{"duration": 1.0, "targets": {"act_z": [0, 0, 1]}}])
 
 

@@ -396,7 +396,7 @@ def test_3d_surfaces_and_stress_averaging():
 
 
 def test_rotation_matrices_to_quaternions():
-    from softmj.coupling.placement import rotation_about
+    from softmj.core.placement import rotation_about
 
     for axis, angle in (([0, 0, 1], 0.3), ([1, 1, 0], 2.5), ([0, 1, 0], np.pi), ([1, 0, 0], 0)):
         a = np.asarray(axis, float) / np.linalg.norm(axis)

@@ -40,7 +40,7 @@ import numpy as np
 from softmj.core.delassus import UNKNOWN, contact_dofs, factor_memo, local_memo, solve_step
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
-from softmj.errors import CouplingError
+from softmj.errors import ContactError
 
 logger = logging.getLogger(__name__)
 
@@ -53,10 +53,10 @@ DEFAULT_NEWTON_EVERY = 25
 
 
 def _checked(value: object, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A read-only float copy of `value` of this shape, finite (CouplingError naming it)."""
-    array = finite_array(value, f"contact {name}", CouplingError)
+    """A read-only float copy of `value` of this shape, finite (ContactError naming it)."""
+    array = finite_array(value, f"contact {name}", ContactError)
     if array.shape != shape:
-        raise CouplingError(f"contact {name} must have shape {shape}, got {array.shape}")
+        raise ContactError(f"contact {name} must have shape {shape}, got {array.shape}")
     return array
 
 
@@ -87,11 +87,11 @@ class ContactSet:
         c = nodes.size
         normal = np.asarray(self.normal)
         if normal.ndim != 2 or normal.shape[0] != c or normal.shape[1] not in (2, 3):
-            raise CouplingError(f"contact normal must have shape ({c}, dim), got {normal.shape}")
+            raise ContactError(f"contact normal must have shape ({c}, dim), got {normal.shape}")
         dim = normal.shape[1]
         normal = _checked(normal, "normal", (c, dim))
         if c and np.abs(np.einsum("ij,ij->i", normal, normal) - 1.0).max() > 2e-9:
-            raise CouplingError("contact normals must be unit vectors")
+            raise ContactError("contact normals must be unit vectors")
         set_ = object.__setattr__
         set_(self, "nodes", nodes)
         set_(self, "normal", normal)
@@ -103,10 +103,10 @@ class ContactSet:
         )
         set_(self, "friction", _checked(self.friction, "friction", (c,)))
         if c and self.friction.min() < 0:
-            raise CouplingError("contact friction must be >= 0")
+            raise ContactError("contact friction must be >= 0")
         obstacle = np.array(self.obstacle, dtype=np.int64).reshape(-1)
         if obstacle.shape != (c,):
-            raise CouplingError(f"contact obstacle must have shape ({c},)")
+            raise ContactError(f"contact obstacle must have shape ({c},)")
         obstacle.setflags(write=False)
         set_(self, "obstacle", obstacle)
 
@@ -256,7 +256,7 @@ def _push_out_cap(max_push_out_speed: float | None) -> float:
     """The largest speed [m/s] at which a penetration is removed (inf for None)."""
     if max_push_out_speed is None:
         return math.inf
-    return positive(max_push_out_speed, "max_push_out_speed", CouplingError)
+    return positive(max_push_out_speed, "max_push_out_speed", ContactError)
 
 
 def _solved(
@@ -279,7 +279,7 @@ def _solved(
     the local memo was made from (`softmj.core.delassus.solve_step`)."""
     c = contacts.nodes.size
     if c and contacts.normal.shape[1] != dim:
-        raise CouplingError(f"contacts have dimension {contacts.dim}, the body {dim}")
+        raise ContactError(f"contacts have dimension {contacts.dim}, the body {dim}")
     cap, rtol, max_iterations, newton_every, memo, local = options
     if c:
         forces, force, sweeps, newton, residual = solve_step(
@@ -345,7 +345,7 @@ class ContactSolver:
         max_iterations: int = DEFAULT_MAX_ITERATIONS,
         max_push_out_speed: float | None = None,
     ) -> None:
-        self._rtol = positive(rtol, "rtol", CouplingError)
+        self._rtol = positive(rtol, "rtol", ContactError)
         self._max_iterations = int(max_iterations)
         self._max_push_out_speed = max_push_out_speed
         self._cap = _push_out_cap(max_push_out_speed)

@@ -30,7 +30,7 @@ from softmj.core.shapes import (
     vectors_to_world,
 )
 from softmj.core.validate import finite_array, positive
-from softmj.errors import CouplingError
+from softmj.errors import ContactError
 
 
 def _rotation_matrix(rotvec: np.ndarray) -> np.ndarray:
@@ -80,27 +80,27 @@ class StaticObstacle:
         what = f"obstacle {self.name!r}"
         if self.kind == "convex":
             if self.vertices is None:
-                raise CouplingError(f"{what}: kind 'convex' needs vertices")
+                raise ContactError(f"{what}: kind 'convex' needs vertices")
             set_(
                 self,
                 "hull",
-                Hull.of(finite_array(self.vertices, f"{what} vertices", CouplingError)),
+                Hull.of(finite_array(self.vertices, f"{what} vertices", ContactError)),
             )
             set_(self, "size", np.zeros(3))
         else:
             set_(self, "size", check_size(self.kind, self.size))
         for name in ("position", "linear_velocity", "angular_velocity"):
-            value = finite_array(getattr(self, name), f"{what} {name}", CouplingError)
+            value = finite_array(getattr(self, name), f"{what} {name}", ContactError)
             if value.shape != (3,):
-                raise CouplingError(f"{what} {name} must have shape (3,), got {value.shape}")
+                raise ContactError(f"{what} {name} must have shape (3,), got {value.shape}")
             set_(self, name, value)
-        rotation = finite_array(self.rotation, f"{what} rotation", CouplingError)
+        rotation = finite_array(self.rotation, f"{what} rotation", ContactError)
         if rotation.shape != (3, 3) or not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-9):
-            raise CouplingError(f"{what} rotation must be an orthonormal (3, 3) matrix")
+            raise ContactError(f"{what} rotation must be an orthonormal (3, 3) matrix")
         if np.linalg.det(rotation) < 0:
-            raise CouplingError(f"{what} rotation must be proper (det +1), got a reflection")
+            raise ContactError(f"{what} rotation must be proper (det +1), got a reflection")
         set_(self, "rotation", rotation)
-        set_(self, "friction", positive(self.friction, f"{what} friction", CouplingError, True))
+        set_(self, "friction", positive(self.friction, f"{what} friction", ContactError, True))
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Frame origin [m] (3,) and axes (3, 3) at time t [s]."""
@@ -154,10 +154,10 @@ class ObstacleContact:
         solver: ContactSolver | None = None,
     ) -> None:
         if plane not in ("xz", "xy"):
-            raise CouplingError(f"plane must be 'xz' or 'xy', got {plane!r}")
+            raise ContactError(f"plane must be 'xz' or 'xy', got {plane!r}")
         self.body = body
         self.obstacles = tuple(obstacles)
-        self.margin = positive(margin, "contact margin", CouplingError)
+        self.margin = positive(margin, "contact margin", ContactError)
         self.axes = np.arange(3) if body.dim == 3 else np.array([0, 2] if plane == "xz" else [0, 1])
         self.solver = solver if solver is not None else ContactSolver()
         self.boundary = body.mesh.boundary_nodes()

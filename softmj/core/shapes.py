@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from softmj.errors import CouplingError
+from softmj.errors import ContactError
 
 #: Primitive kinds `signed_distance` knows; "convex" needs vertices.
 KINDS = ("plane", "sphere", "capsule", "box", "cylinder", "ellipsoid", "convex")
@@ -43,7 +43,7 @@ SIZE_ENTRIES = {"plane": 0, "sphere": 1, "capsule": 2, "box": 3, "cylinder": 2, 
 def _points(points: object, name: str = "points") -> np.ndarray:
     array = np.asarray(points, dtype=float)
     if array.ndim != 2 or array.shape[1] != 3:
-        raise CouplingError(f"{name} must have shape (n, 3), got {array.shape}")
+        raise ContactError(f"{name} must have shape (n, 3), got {array.shape}")
     return array
 
 
@@ -51,18 +51,18 @@ def check_size(kind: str, size: object) -> np.ndarray:
     """`size` as a (3,) float array after checking the entries `kind` uses are > 0.
 
     Raises:
-        CouplingError: unknown kind (the message lists the valid ones) or a bad size.
+        ContactError: unknown kind (the message lists the valid ones) or a bad size.
     """
     if kind not in SIZE_ENTRIES:
-        raise CouplingError(f"unknown shape kind {kind!r}; valid kinds: {list(KINDS)}")
+        raise ContactError(f"unknown shape kind {kind!r}; valid kinds: {list(KINDS)}")
     array = np.zeros(3)
     raw = np.atleast_1d(np.asarray(size, dtype=float))
     if raw.ndim != 1 or raw.size > 3:
-        raise CouplingError(f"{kind} size must have at most 3 entries, got shape {raw.shape}")
+        raise ContactError(f"{kind} size must have at most 3 entries, got shape {raw.shape}")
     array[: raw.size] = raw
     used = array[: SIZE_ENTRIES[kind]]
     if raw.size < SIZE_ENTRIES[kind] or not np.all(np.isfinite(used)) or np.any(used <= 0):
-        raise CouplingError(
+        raise ContactError(
             f"{kind} size needs {SIZE_ENTRIES[kind]} positive entries, got {raw.tolist()}"
         )
     return array
@@ -289,12 +289,12 @@ def signed_distance(
         distance [m], shape (n,), negative inside; outward unit normal, shape (n, 3).
 
     Raises:
-        CouplingError: unknown kind (listing the valid ones), bad size or points.
+        ContactError: unknown kind (listing the valid ones), bad size or points.
     """
     points = _points(points)
     if kind == "convex":
         if vertices is None:
-            raise CouplingError("shape kind 'convex' needs vertices")
+            raise ContactError("shape kind 'convex' needs vertices")
         return convex_hull_distance(vertices, points)
     size = check_size(kind, size)
     return _evaluate(KIND_CODES[kind], size, points)
@@ -321,7 +321,7 @@ class Hull:
         try:
             hull = ConvexHull(vertices)
         except (QhullError, ValueError) as error:
-            raise CouplingError(
+            raise ContactError(
                 f"convex vertices do not span a volume ({len(vertices)} given): {error}"
             ) from None
         return cls(np.array(hull.equations), vertices[hull.simplices])

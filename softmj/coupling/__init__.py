@@ -1,12 +1,11 @@
 """Co-simulation of softmj soft bodies with MuJoCo rigid bodies (the only layer importing mujoco).
 
 A `CoSimulation` steps soft bodies (`SoftBodySpec`: a core Body posed in the world by a
-`Placement`) with a MuJoCo model; a `ScenarioRunner` plays timed `Phase`s (actuator or mocap
+`softmj.Placement`) with a MuJoCo model; a `ScenarioRunner` plays timed `Phase`s (actuator or mocap
 targets, grasp/release events) on it. See softmj.coupling.cosim for the coupling step.
 """
 
 from softmj.coupling.cosim import CoSimulation
-from softmj.coupling.placement import Placement, rotation_about
 from softmj.coupling.record import (
     BodyStep,
     Exchange,
@@ -34,7 +33,6 @@ __all__ = [
     "Exchange",
     "Grasp",
     "Phase",
-    "Placement",
     "Release",
     "Scenario",
     "ScenarioRunner",
@@ -43,6 +41,5 @@ __all__ = [
     "StepRecord",
     "Timings",
     "action_reaction_mismatch",
-    "rotation_about",
     "weight",
 ]

@@ -50,6 +50,7 @@ import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
+from softmj.core.placement import Placement
 from softmj.core.shapes import (
     CONVEX,
     ELLIPSOID,
@@ -59,7 +60,6 @@ from softmj.core.shapes import (
     point_distance,
 )
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, frame_motion
-from softmj.coupling.placement import Placement
 from softmj.errors import CouplingError
 
 #: In 2D, drop candidates whose normal keeps less than this fraction in the body's plane.

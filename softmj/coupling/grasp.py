@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from softmj.core.constraints import Constraint, FunctionPath
-from softmj.coupling.placement import Placement, rodrigues
+from softmj.core.placement import Placement, rodrigues
 
 
 @dataclass(frozen=True)

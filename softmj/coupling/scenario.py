@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from softmj.errors import CouplingError, SceneError
+from softmj.errors import CouplingError
 
 if TYPE_CHECKING:
     from softmj.coupling.cosim import CoSimulation
@@ -66,7 +66,7 @@ def weight_rate(interpolation: str, s: float) -> float:
 
 def _interpolation(name: object) -> str:
     if name not in INTERPOLATIONS:
-        raise SceneError(f"unknown interpolation {name!r}; valid: {list(INTERPOLATIONS)}")
+        raise CouplingError(f"unknown interpolation {name!r}; valid: {list(INTERPOLATIONS)}")
     return str(name)
 
 
@@ -90,19 +90,19 @@ class Event:
 
     def __post_init__(self) -> None:
         if self.kind not in EVENT_KINDS:
-            raise SceneError(f"event kind must be one of {list(EVENT_KINDS)}, got {self.kind!r}")
+            raise CouplingError(f"event kind must be one of {list(EVENT_KINDS)}, got {self.kind!r}")
         geoms = (self.geoms,) if isinstance(self.geoms, str) else tuple(self.geoms)
         if not geoms or not all(isinstance(g, str) for g in geoms):
-            raise SceneError(f"{self.kind} event needs geom names, got {self.geoms!r}")
+            raise CouplingError(f"{self.kind} event needs geom names, got {self.geoms!r}")
         object.__setattr__(self, "geoms", geoms)
         if not (isinstance(self.at, int | float) and math.isfinite(self.at) and self.at >= 0):
-            raise SceneError(f"{self.kind} event time 'at' must be >= 0 s, got {self.at!r}")
+            raise CouplingError(f"{self.kind} event time 'at' must be >= 0 s, got {self.at!r}")
         if self.threshold is not None:
             if self.kind != "grasp":
-                raise SceneError("only grasp events take a force threshold")
+                raise CouplingError("only grasp events take a force threshold")
             ok = isinstance(self.threshold, int | float) and math.isfinite(self.threshold)
             if not ok or self.threshold <= 0:
-                raise SceneError(f"grasp threshold must be > 0 N, got {self.threshold!r}")
+                raise CouplingError(f"grasp threshold must be > 0 N, got {self.threshold!r}")
         if self.bodies is not None:
             bodies = (self.bodies,) if isinstance(self.bodies, str) else tuple(self.bodies)
             object.__setattr__(self, "bodies", bodies)
@@ -125,17 +125,17 @@ def Release(*geoms: str, at: float = 0.0, bodies: Sequence[str] | None = None) -
 
 def _target_value(value: object, where: str) -> float | np.ndarray:
     if isinstance(value, bool):
-        raise SceneError(f"{where} must be a number or 3 numbers, got {value!r}")
+        raise CouplingError(f"{where} must be a number or 3 numbers, got {value!r}")
     if isinstance(value, int | float):
         if not math.isfinite(value):
-            raise SceneError(f"{where} must be finite, got {value!r}")
+            raise CouplingError(f"{where} must be finite, got {value!r}")
         return float(value)
     try:
         array = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise SceneError(f"{where} must be a number or 3 numbers, got {value!r}") from None
+        raise CouplingError(f"{where} must be a number or 3 numbers, got {value!r}") from None
     if array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise SceneError(f"{where} must be a number or 3 finite numbers, got {value!r}")
+        raise CouplingError(f"{where} must be a number or 3 finite numbers, got {value!r}")
     array.setflags(write=False)
     return array
 
@@ -163,9 +163,9 @@ class Phase:
         label = f"phase {self.name!r}" if self.name else "phase"
         ok = isinstance(self.duration, int | float) and not isinstance(self.duration, bool)
         if not ok or not math.isfinite(self.duration) or self.duration <= 0:
-            raise SceneError(f"{label} duration must be > 0 s, got {self.duration!r}")
+            raise CouplingError(f"{label} duration must be > 0 s, got {self.duration!r}")
         if not isinstance(self.targets, Mapping):
-            raise SceneError(f"{label} targets must be a mapping name -> value")
+            raise CouplingError(f"{label} targets must be a mapping name -> value")
         targets = {
             str(k): _target_value(v, f"{label} target {k!r}") for k, v in self.targets.items()
         }
@@ -174,9 +174,9 @@ class Phase:
         events = tuple(self.events)
         for event in events:
             if not isinstance(event, Event):
-                raise SceneError(f"{label} events must be Event objects, got {event!r}")
+                raise CouplingError(f"{label} events must be Event objects, got {event!r}")
             if event.at > self.duration:
-                raise SceneError(
+                raise CouplingError(
                     f"{label} {event.kind} event at {event.at} s is past the phase end "
                     f"({self.duration} s)"
                 )
@@ -186,23 +186,23 @@ class Phase:
 def _phase_from_data(index: int, data: object) -> Phase:
     where = f"scenario phase {index}"
     if not isinstance(data, Mapping):
-        raise SceneError(f"{where} must be a table/dict, got {type(data).__name__}")
+        raise CouplingError(f"{where} must be a table/dict, got {type(data).__name__}")
     unknown = sorted(set(data) - set(PHASE_KEYS))
     if unknown:
-        raise SceneError(f"{where}: unknown keys {unknown}; valid keys: {list(PHASE_KEYS)}")
+        raise CouplingError(f"{where}: unknown keys {unknown}; valid keys: {list(PHASE_KEYS)}")
     if "duration" not in data:
-        raise SceneError(f"{where}: missing key 'duration' [s]")
+        raise CouplingError(f"{where}: missing key 'duration' [s]")
     duration = data["duration"]
     if isinstance(duration, bool) or not isinstance(duration, int | float):
-        raise SceneError(f"{where} key 'duration' must be a number [s], got {duration!r}")
+        raise CouplingError(f"{where} key 'duration' must be a number [s], got {duration!r}")
     targets = data.get("targets", {})
     if not isinstance(targets, Mapping):
-        raise SceneError(
+        raise CouplingError(
             f"{where} key 'targets' must be a table name -> value, got {type(targets).__name__}"
         )
     interp = data.get("interp", "linear")
     if interp not in INTERPOLATIONS:
-        raise SceneError(
+        raise CouplingError(
             f"{where} key 'interp': unknown interpolation {interp!r}; valid: {list(INTERPOLATIONS)}"
         )
     threshold = data.get("grasp_threshold")
@@ -218,7 +218,7 @@ def _phase_from_data(index: int, data: object) -> Phase:
             or not geoms
             or not all(isinstance(g, str) for g in geoms)
         ):
-            raise SceneError(f"{where} key {kind!r} must be a list of geom names, got {geoms!r}")
+            raise CouplingError(f"{where} key {kind!r} must be a list of geom names, got {geoms!r}")
         try:
             events.append(
                 Event(
@@ -227,17 +227,17 @@ def _phase_from_data(index: int, data: object) -> Phase:
                     threshold=threshold if kind == "grasp" else None,
                 )
             )
-        except SceneError as error:
-            raise SceneError(f"{where} key {kind!r}: {error}") from None
+        except CouplingError as error:
+            raise CouplingError(f"{where} key {kind!r}: {error}") from None
     if threshold is not None and data.get("grasp") is None:
-        raise SceneError(f"{where} key 'grasp_threshold' needs a 'grasp' list in the same phase")
+        raise CouplingError(f"{where} key 'grasp_threshold' needs a 'grasp' list in the same phase")
     name = data.get("name", "")
     if not isinstance(name, str):
-        raise SceneError(f"{where} key 'name' must be a string, got {name!r}")
+        raise CouplingError(f"{where} key 'name' must be a string, got {name!r}")
     try:
         return Phase(duration, targets=targets, interpolation=interp, events=events, name=name)
-    except SceneError as error:
-        raise SceneError(f"{where}: {error}") from None
+    except CouplingError as error:
+        raise CouplingError(f"{where}: {error}") from None
 
 
 @dataclass(frozen=True)
@@ -250,14 +250,14 @@ class Scenario:
         phases = tuple(self.phases)
         for index, phase in enumerate(phases):
             if not isinstance(phase, Phase):
-                raise SceneError(f"scenario phase {index} must be a Phase, got {phase!r}")
+                raise CouplingError(f"scenario phase {index} must be a Phase, got {phase!r}")
         object.__setattr__(self, "phases", phases)
 
     @classmethod
     def from_data(cls, data: object) -> Scenario:
         """Build from the plain-data form (a list of dicts, see the module docstring)."""
         if isinstance(data, Mapping) or not isinstance(data, Sequence):
-            raise SceneError(f"a scenario must be a list of phases, got {type(data).__name__}")
+            raise CouplingError(f"a scenario must be a list of phases, got {type(data).__name__}")
         return cls(tuple(_phase_from_data(i, p) for i, p in enumerate(data)))
 
     def to_data(self) -> list[dict]:
@@ -336,14 +336,14 @@ class ScenarioRunner:
             for name, value in phase.targets.items():
                 if name in actuators:
                     if isinstance(value, np.ndarray):
-                        raise SceneError(
+                        raise CouplingError(
                             f"scenario phase {index} target {name!r}: an actuator target is one "
                             f"number, got {value.tolist()}"
                         )
                     self._kind[name] = ("actuator", side.id("actuator", name))
                 elif name in mocap:
                     if not isinstance(value, np.ndarray):
-                        raise SceneError(
+                        raise CouplingError(
                             f"scenario phase {index} target {name!r}: a mocap target is a "
                             f"position (3 numbers), got {value!r}"
                         )

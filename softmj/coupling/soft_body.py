@@ -18,13 +18,13 @@ import numpy as np
 from softmj.core.body import Body
 from softmj.core.contact import ContactSet, ContactSolver
 from softmj.core.integrators.implicit import Implicit, StepContext
+from softmj.core.placement import Placement
 from softmj.core.problem import DEFAULT_ALPHA, State
 from softmj.core.simulation import Simulation
 from softmj.core.validate import largest_magnitude
 from softmj.coupling.detect import Detector
 from softmj.coupling.grasp import Grasp, Grip
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide
-from softmj.coupling.placement import Placement
 from softmj.errors import CouplingError
 
 #: Default contact detection margin [m] (grown with the relative speed, see detect.py).

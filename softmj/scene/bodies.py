@@ -35,9 +35,9 @@ from softmj.core.constraints import Constraint, ConstraintSet
 from softmj.core.mesh import Mesh
 from softmj.core.meshfile import read_mesh
 from softmj.core.meshgen import box, cylinder, disk, rectangle
+from softmj.core.placement import Placement, rotation_about
 from softmj.core.rheology import Material
-from softmj.coupling.placement import Placement, rotation_about
-from softmj.errors import ConstraintError, CouplingError, MeshError
+from softmj.errors import ConstraintError, ContactError, MeshError
 from softmj.scene.materials import read_material
 from softmj.scene.schema import (
     Invalid,
@@ -275,7 +275,7 @@ def read_pose(table: Table | None, dim: int) -> Placement:
     try:
         rotation = rotation_about(axis, angle) if angle != 0.0 else np.eye(3)
         return Placement(dim=dim, position=position, rotation=rotation)
-    except CouplingError as bad:
+    except ContactError as bad:
         raise table.error("axis", str(bad)) from None
 
 

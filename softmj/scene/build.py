@@ -14,11 +14,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from softmj.core.body import Body
+from softmj.core.placement import Placement
 from softmj.core.problem import State
 from softmj.core.rheology import Material
 from softmj.core.simulation import Simulation
-from softmj.coupling.placement import Placement
-from softmj.errors import ConstraintError, CouplingError, MaterialError, SceneError, SolverError
+from softmj.errors import (
+    ConstraintError,
+    ContactError,
+    CouplingError,
+    MaterialError,
+    SceneError,
+    SolverError,
+)
 from softmj.scene.bodies import BodySpec, core_constraint
 from softmj.scene.effects import (
     BranchEffect,
@@ -194,7 +201,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
             record=False,
             record_state=False,
         )
-    except CouplingError as bad:
+    except (ContactError, CouplingError) as bad:
         raise SceneError(f"{spec.source}: {_coupling_key(spec, str(bad))}: {bad}") from None
     bodies = {}
     for body_spec in spec.bodies:
@@ -216,7 +223,7 @@ def _build_coupled(spec: SceneSpec, pipeline: Pipeline) -> Scene:
             ]
         try:
             runner = ScenarioRunner(cosim, phases)
-        except (CouplingError, SceneError) as bad:
+        except CouplingError as bad:
             raise SceneError(f"{spec.source}: scenario: {bad}") from None
     return Scene(spec, pipeline, bodies, cosim, runner)
 

@@ -194,7 +194,7 @@ class GeomsChannel:
         self._names: list[str] = []
 
     def start(self, scene: Scene, rec: Recorder) -> None:
-        from softmj.errors import CouplingError
+        from softmj.errors import ContactError, CouplingError
 
         assert scene.cosim is not None
         side = scene.cosim.mujoco
@@ -203,7 +203,7 @@ class GeomsChannel:
         for g in range(model.ngeom):
             try:
                 info = side.geom(g)
-            except CouplingError:
+            except (ContactError, CouplingError):
                 continue  # a geom type softmj cannot draw (height field, ...)
             kind, vertices, faces = info.kind, None, None
             if kind == "convex":

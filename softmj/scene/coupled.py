@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from softmj.coupling.scenario import Scenario
-from softmj.errors import SceneError
+from softmj.errors import CouplingError
 from softmj.resources import ResourceError, model_path
 from softmj.scene.schema import Table, array, bounded, integer, number, one_of, positive, string
 
@@ -63,9 +62,11 @@ def read_scenario(top: Table) -> list[dict] | None:
     raw = top.raw("scenario", None)
     if raw is None:
         return None
+    from softmj.coupling.scenario import Scenario  # only scenes that drive MuJoCo need it
+
     try:
         Scenario.from_data(raw)
-    except SceneError as bad:
+    except CouplingError as bad:
         raise top.error("scenario", str(bad)) from None
     return [dict(phase) for phase in raw]
 

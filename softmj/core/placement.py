@@ -1,4 +1,4 @@
-"""Where a soft body sits in the MuJoCo world: a rigid placement of its rest frame.
+"""Where a soft body sits in the world: a rigid placement of its rest frame (pure geometry).
 
 A point x of the body (core coordinates, shape (dim,)) is at the world position
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from softmj.errors import CouplingError
+from softmj.errors import ContactError
 
 #: Orthonormality tolerance for a rotation matrix.
 ROTATION_TOL = 1e-9
@@ -33,7 +33,7 @@ def rotation_about(axis: object, angle: float) -> np.ndarray:
     a = np.asarray(axis, float)
     norm = np.linalg.norm(a)
     if a.shape != (3,) or not np.isfinite(norm) or norm == 0.0:
-        raise CouplingError(f"rotation axis must be a non-zero 3-vector, got {axis!r}")
+        raise ContactError(f"rotation axis must be a non-zero 3-vector, got {axis!r}")
     return rodrigues(a / norm, float(angle))
 
 
@@ -71,20 +71,20 @@ class Placement:
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
-            raise CouplingError(f"placement dim must be 2 or 3, got {self.dim!r}")
+            raise ContactError(f"placement dim must be 2 or 3, got {self.dim!r}")
         position = np.array(self.position, dtype=float)
         rotation = np.array(self.rotation, dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
-            raise CouplingError(f"placement position must be 3 finite numbers, got {position!r}")
+            raise ContactError(f"placement position must be 3 finite numbers, got {position!r}")
         if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
-            raise CouplingError(
+            raise ContactError(
                 f"placement rotation must be a finite (3, 3) array, got {rotation!r}"
             )
         orthogonal = np.abs(rotation.T @ rotation - np.eye(3)).max() <= ROTATION_TOL
         if not orthogonal or np.linalg.det(rotation) <= 0.0:
-            raise CouplingError(f"placement rotation must be a proper rotation, got {rotation!r}")
+            raise ContactError(f"placement rotation must be a proper rotation, got {rotation!r}")
         if self.dim == 2 and np.abs(rotation[:, 1] - [0.0, 1.0, 0.0]).max() > ROTATION_TOL:
-            raise CouplingError(
+            raise ContactError(
                 f"a 2D body's rotation must be about world y (keep the x-z plane), got {rotation!r}"
             )
         embed = np.eye(3) if self.dim == 3 else _EMBED_2D.copy()
