@@ -4,6 +4,8 @@ The FE core (this namespace) imports neither mujoco nor rerun. The MuJoCo coupli
 `softmj.coupling`, rerun recording in `softmj.recording`; neither is imported here.
 """
 
+# First: keys numba's kernel cache on the kernels' sources before any kernel is decorated.
+from softmj import kernel_cache  # noqa: F401
 from softmj.core.body import Body
 from softmj.core.constraints import Constraint, FunctionPath, PiecewiseLinear
 from softmj.core.integrators import INTEGRATORS, make_integrator

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from softmj.errors import SoftMJError
+from softmj.kernel_cache import notices_on_stderr
 
 EXIT_FAILED, EXIT_INVALID, EXIT_INTERRUPTED = 1, 2, 130
 DEMO_SCENE = "demo"
@@ -63,6 +64,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    notices_on_stderr()  # e.g. that the first run compiles the kernels, which takes a while
     if argv[:1] == ["bench"]:
         from softmj.bench.__main__ import main as bench_main
 

@@ -1,0 +1,115 @@
+"""numba's on-disk cache of softmj's kernels, in a directory keyed on every kernel module.
+
+numba keys a cached kernel on its own source file only, so a kernel calling a kernel of
+another module kept the old machine code after that module changed. Importing this module
+(softmj's __init__ does, before any kernel module) points numba's cache
+(`numba.config.CACHE_DIR`, which numba reads as each kernel is decorated) at
+`<root>/softmj-<key>`, the key a hash of numba's version and of the source of every softmj
+module that imports numba: an edit of any of them starts a fresh cache. The root is
+$SOFTMJ_CACHE_DIR if set, else $XDG_CACHE_HOME/softmj/numba (~/.cache/softmj/numba); the
+directories of earlier keys stay until removed by hand. The first compile of a kernel with
+nothing cached logs one notice (INFO, this module's logger), as compiling takes a while.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numba
+from numba.core import config, event
+
+ENV_VAR = "SOFTMJ_CACHE_DIR"
+PACKAGE = Path(__file__).resolve().parent
+#: What the first compile of a co-simulation's kernels takes (`softmj demo`, fresh install).
+FIRST_COMPILE = "about 2 min"
+_IMPORTS_NUMBA = re.compile(rb"^[ \t]*(import|from)[ \t]+numba\b", re.MULTILINE)
+
+logger = logging.getLogger(__name__)
+
+
+def kernel_modules(package: Path) -> list[Path]:
+    """The package's modules that import numba, sorted: the sources the key covers."""
+    return sorted(p for p in package.rglob("*.py") if _IMPORTS_NUMBA.search(p.read_bytes()))
+
+
+def cache_key(package: Path) -> str:
+    """A hash of numba's version and of the path (within the package) and the source of each
+    kernel module: the same for every copy of the same sources."""
+    digest = hashlib.sha256(f"numba {numba.__version__}\0".encode())
+    for path in kernel_modules(package):
+        source = path.read_bytes()
+        digest.update(f"{path.relative_to(package).as_posix()}\0{len(source)}\0".encode())
+        digest.update(source)
+    return digest.hexdigest()[:16]
+
+
+def cache_root() -> Path:
+    """Where the keyed directories go: $SOFTMJ_CACHE_DIR, else the user's cache directory."""
+    if root := os.environ.get(ENV_VAR):
+        return Path(root)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "softmj" / "numba"
+
+
+def use_keyed_cache(package: Path = PACKAGE) -> Path | None:
+    """Point numba's cache at `<root>/<package name>-<key>`, or at the same name under the temp
+    directory if the root is not writable, and log the first compile of a kernel of the
+    package. Returns the directory, or None (numba's own default kept) if neither is writable.
+    """
+    name = f"{package.name}-{cache_key(package)}"
+    for root in (cache_root(), Path(tempfile.gettempdir()) / "softmj-numba"):
+        directory = root / name
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=directory).close()  # writable, as numba checks
+        except OSError:
+            continue
+        config.CACHE_DIR = str(directory)
+        event.register("numba:compile", _CompileNotice(package.name, directory))
+        return directory
+    logger.warning(
+        "%s: no writable kernel cache (set %s): numba's default cache is used", name, ENV_VAR
+    )
+    return None
+
+
+def notices_on_stderr() -> None:
+    """Show this module's notices on stderr, a plain line each: what the CLI calls."""
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
+class _CompileNotice(event.Listener):
+    """Logs once when numba starts compiling a kernel of the package (numba's compile event
+    comes only when the kernel is not in the cache)."""
+
+    def __init__(self, package: str, directory: Path) -> None:
+        self.package, self.directory, self.told = package, directory, False
+
+    def on_start(self, ev: event.Event) -> None:
+        module = ev.data["dispatcher"].py_func.__module__
+        if self.told or module.split(".")[0] != self.package:
+            return
+        self.told = True
+        logger.info(
+            "%s: compiling numba kernels into %s (first run after an install or an update;"
+            " a co-simulation's take %s, once)...",
+            self.package,
+            self.directory,
+            FIRST_COMPILE,
+        )
+
+    def on_end(self, ev: event.Event) -> None:
+        """Nothing: the notice is given at the start."""
+
+
+use_keyed_cache()
