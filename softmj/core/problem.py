@@ -9,6 +9,7 @@ Integrators read a Problem and a State and return the next State; they never log
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -86,6 +87,9 @@ class NodalLoad:
             ) from None
 
 
+_SERIALS = itertools.count()
+
+
 @dataclass
 class Problem:
     """What an integrator advances: a body with constraints, loads and switches.
@@ -97,6 +101,8 @@ class Problem:
         loads: named nodal loads [N].
         inertia: False for a quasi-static body (M = 0).
         alpha: Baumgarte constant [1/s] of the lecture's constraint stabilization.
+        serial: this problem's number, unique in the process: an integrator keys what it
+            keeps for a problem on it.
     """
 
     body: Body
@@ -105,8 +111,10 @@ class Problem:
     loads: dict[str, NodalLoad] = field(default_factory=dict)
     inertia: bool = True
     alpha: float = DEFAULT_ALPHA
+    serial: int = field(init=False)
 
     def __post_init__(self) -> None:
+        self.serial = next(_SERIALS)
         self.alpha = positive(self.alpha, "alpha", SolverError)
         if self.gravity is not None:
             self.gravity = finite_array(self.gravity, "gravity", SolverError)

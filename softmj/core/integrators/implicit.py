@@ -21,8 +21,10 @@ trapezoidal rule: second order, conserves elastic energy, but only A-stable: a s
 out of balance (a step load on a quasi-static Maxwell body, a sudden release) rings with a
 growth factor near -1 + h/(3 tau) per step instead of decaying, so keep it for smooth loading.
 For a fixed dt and constraint set the matrix S = M + h theta (C + h theta K + sum tau_m d_m K_m)
-is constant: it is factorized once, and the last few factorizations are kept (a grasp and
-its release return to the set before).
+is constant: it is factorized once, and the last few factorizations are kept. A new set that
+contains the set of a kept factorization (a grasp, a clamp that starts) is held on that one by
+a correction (`softmj.core.integrators.correction`) while that costs less than factoring it,
+and a set met again (a grasp released) steps on its kept factorization at once.
 
 Constrained DOFs are eliminated, not added as multiplier rows: the lecture's Baumgarte law
 e'' + 2 alpha e' + alpha^2 e = 0, discretized by backward differences of e = u_p - b, fixes
@@ -43,6 +45,7 @@ import scipy.sparse as sp
 
 from softmj.core.constraints import ActiveSet
 from softmj.core.energy import StepEnergy
+from softmj.core.integrators.correction import Correction, affordable
 from softmj.core.linsolve import Factorization
 from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
@@ -115,7 +118,17 @@ class _Factored:
 
     def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
         """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
-        return self.responses.rows[self.response_slots(dofs, hth)].T
+        return self.response_rows(dofs, hth).T
+
+    def response_rows(self, dofs: np.ndarray, hth: float) -> np.ndarray:
+        """The response rows of these DOFs (`response` transposed), shape (len(dofs), n_dofs)."""
+        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
+        return self.responses.rows[slots]
+
+    def missing_rows(self, dofs: np.ndarray) -> int:
+        """How many of these DOFs have no response row solved yet."""
+        slot = self.responses.slot
+        return int(dofs.size if slot.size == 0 else np.count_nonzero(slot[dofs] < 0))
 
     def add_response(self, w: np.ndarray, force: np.ndarray, hth: float) -> None:
         """w += the change of w [m/s] under the nodal force `force` (n_dofs,) [N], in place.
@@ -210,14 +223,30 @@ def _block(rows: np.ndarray, slots: np.ndarray, dofs: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _prescribed(
+def _baumgarte(
     u: np.ndarray,
-    fixed: np.ndarray,
+    dofs: np.ndarray,
     error_now: np.ndarray,
     target: np.ndarray,
     error_before: np.ndarray,
     dt: float,
     alpha: float,
+) -> np.ndarray:
+    """The discrete Baumgarte law on prescribed DOFs: the mean velocities [m/s] that bring
+    u[dofs] to the target b(t1) (`target`) shifted by the errors now and one step before."""
+    scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
+    now, before = (2.0 / dt**2 + 2.0 * alpha / dt) / scale, (1.0 / dt**2) / scale
+    velocity = np.empty(dofs.size)
+    for i in range(dofs.size):
+        shifted = target[i] + now * error_now[i] - before * error_before[i]
+        velocity[i] = (shifted - u[dofs[i]]) / dt
+    return velocity
+
+
+@numba.njit(cache=True)
+def _prescribed(
+    w_fixed: np.ndarray,
+    fixed: np.ndarray,
     w: np.ndarray,
     rhs: np.ndarray,
     free: np.ndarray,
@@ -225,16 +254,9 @@ def _prescribed(
     indices: np.ndarray,
     data: np.ndarray,
 ) -> np.ndarray:
-    """The discrete Baumgarte law on the prescribed DOFs, in one pass: w[fixed] = the mean
-    velocity that brings u_p to the target b(t1) (`target`) shifted by the errors now and
-    one step before, written in place; returns the free DOFs' right-hand side rhs[free] -
-    S_free_fixed w_fixed (S_free_fixed in CSR: indptr, indices, data)."""
-    scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
-    now, before = (2.0 / dt**2 + 2.0 * alpha / dt) / scale, (1.0 / dt**2) / scale
-    w_fixed = np.empty(fixed.size)
+    """w[fixed] = w_fixed, written in place; returns the free DOFs' right-hand side rhs[free]
+    - S_free_fixed w_fixed (S_free_fixed in CSR: indptr, indices, data)."""
     for i in range(fixed.size):
-        shifted = target[i] + now * error_now[i] - before * error_before[i]
-        w_fixed[i] = (shifted - u[fixed[i]]) / dt
         w[fixed[i]] = w_fixed[i]
     out = np.empty(free.size)
     for r in range(free.size):
@@ -294,6 +316,27 @@ class _Responses:
         self.used = used + count
 
 
+_NO_POSITIONS = np.zeros(0, np.int64)
+_NO_TARGETS = np.zeros(0)
+
+
+def _on_dofs(values: np.ndarray, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
+    """A DOF vector (n_dofs,) holding `values` at `dofs` and zero elsewhere."""
+    out = np.zeros(n_dofs)
+    out[dofs] = values
+    return out
+
+
+def _positions(active: ActiveSet, keys: set[str]) -> np.ndarray:
+    """Positions in active.dofs of the DOFs of the constraints with these keys, in order."""
+    blocks = [
+        np.arange(s.start, s.stop)
+        for k, s in zip(active.key, active.slices, strict=True)
+        if k in keys
+    ]
+    return np.concatenate(blocks) if blocks else _NO_POSITIONS
+
+
 class StepContext(NamedTuple):
     """What a contact solver sees inside an implicit step (a named tuple: one is made every
     contact step).
@@ -324,29 +367,90 @@ class StepContext(NamedTuple):
 ContactCallback = Callable[[StepContext], np.ndarray]
 
 
-class Implicit:
-    """theta-method with exponential internal variables; see the module docstring."""
+class _Plan(NamedTuple):
+    """How a step solves its constraint set (`key`): on a factorization of the set itself
+    (`correction` None), or on one of a subset of it with the rest held by a correction.
+    base and held: positions in the active set's DOFs of the DOFs the factorization
+    eliminates and of those the correction holds."""
 
-    def __init__(self, theta: float = 1.0) -> None:
+    key: tuple
+    factored: _Factored
+    correction: Correction | None
+    base: np.ndarray
+    held: np.ndarray
+
+
+class Implicit:
+    """theta-method with exponential internal variables; see the module docstring.
+
+    Args:
+        theta: 1 backward Euler (default), 1/2 the trapezoidal rule.
+        corrections: hold a new constraint set on a kept factorization of a subset of it
+            (`softmj.core.integrators.correction`) when that is cheaper than factoring it;
+            False factors every new set.
+    """
+
+    def __init__(self, theta: float = 1.0, corrections: bool = True) -> None:
         if not 0.5 <= float(theta) <= 1.0:
             raise SolverError(f"theta must be in [0.5, 1], got {theta!r}")
         self.theta = float(theta)
+        self.corrections = bool(corrections)
         self.name = "implicit" if self.theta == 1.0 else f"implicit(theta={self.theta:g})"
-        self._factored: _Factored | None = None  # the last step's
+        self._plan: _Plan | None = None  # the last step's
         self._kept: dict[tuple, _Factored] = {}  # the last FACTORIZATIONS_KEPT, oldest first
+        self._corrected: dict[tuple, _Plan] = {}  # plans with a correction, by set key
         self.factorizations = 0
 
-    def _prepare(self, problem: Problem, dt: float, active: ActiveSet) -> _Factored:
-        key = (dt, active.key, problem.inertia, id(problem.body))
-        if self._factored is not None and self._factored.key == key:
-            return self._factored
-        kept = self._kept.pop(key, None)  # e.g. the set before a grasp, after its release
-        if kept is None:
-            kept = self._factorize(problem, dt, active, key)
-        self._kept[key] = self._factored = kept
+    def _prepare(self, problem: Problem, dt: float, active: ActiveSet) -> _Plan:
+        key = (dt, active.key, problem.inertia, problem.serial)
+        if self._plan is not None and self._plan.key == key:
+            return self._plan
+        kept = self._kept.get(key)  # e.g. the set before a grasp, after its release
+        if kept is not None:
+            plan = _Plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
+        else:
+            plan = self._corrected.get(key)
+            if plan is None and self.corrections:
+                plan = self._correction(problem, dt, active, key)
+            if plan is None:
+                kept = self._factorize(problem, dt, active, key)
+                plan = _Plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
+        used = plan.factored
+        self._kept.pop(used.key, None)
+        self._kept[used.key] = used  # the most recently used last
         while len(self._kept) > FACTORIZATIONS_KEPT:
             del self._kept[next(iter(self._kept))]
-        return kept
+        self._corrected = {k: p for k, p in self._corrected.items() if p.factored.key in self._kept}
+        self._plan = plan
+        return plan
+
+    def _correction(
+        self, problem: Problem, dt: float, active: ActiveSet, key: tuple
+    ) -> _Plan | None:
+        """The set held on a kept factorization of a subset of it, by a correction, if one
+        is affordable (the fewest held DOFs first); else None."""
+        names = set(active.key)
+        best: tuple[int, _Factored, np.ndarray] | None = None
+        for factored in self._kept.values():
+            base_names = set(factored.key[1])
+            if factored.key[0] != dt or factored.key[2:] != key[2:] or not base_names <= names:
+                continue
+            held = _positions(active, names - base_names)
+            n_missing = factored.missing_rows(active.dofs[held])
+            fits = affordable(held.size, n_missing, factored.free.size, problem.body.dim)
+            if fits and (best is None or held.size < best[0]):
+                best = (held.size, factored, held)
+        if best is None:
+            return None
+        _, factored, held = best
+        hth = dt * self.theta
+        correction = Correction.make(
+            active.dofs[held], lambda dofs: factored.response_rows(dofs, hth)
+        )
+        base = _positions(active, set(factored.key[1]))
+        plan = _Plan(key, factored, correction, base, held)
+        self._corrected[key] = plan
+        return plan
 
     def _factorize(self, problem: Problem, dt: float, active: ActiveSet, key: tuple) -> _Factored:
         """S for this dt and constraint set, partitioned and factored (with no response
@@ -412,7 +516,8 @@ class Implicit:
         body, theta, dim = problem.body, self.theta, problem.body.dim
         t0, t1 = state.t, state.t + dt
         active = problem.constraints.active(t0, tol=1e-9 * dt)
-        fac = self._prepare(problem, dt, active)
+        plan = self._prepare(problem, dt, active)
+        fac, correction = plan.factored, plan.correction
         hth = dt * theta
         f0, f1 = problem.applied_force(t0), problem.applied_force(t1)
         f_theta = theta * f1 + (1 - theta) * f0 + problem.gravity_force()
@@ -427,8 +532,9 @@ class Implicit:
         # Prescribed DOFs: the discrete Baumgarte law fixes u_p at t1.
         w = np.empty(body.n_dofs)
         errors: dict[str, np.ndarray] = {}
-        if fac.fixed.size:
-            error_now = state.u[fac.fixed] - active.targets(t0, dim)
+        target = _NO_TARGETS
+        if active.dofs.size:
+            error_now = state.u[active.dofs] - active.targets(t0, dim)
             history = state.constraint_errors
             if all(name in history for name in active.names):
                 before = [history[name] for name in active.names]
@@ -438,14 +544,20 @@ class Implicit:
                     for name, s in zip(active.names, active.slices, strict=True)
                 ]
             error_before = np.concatenate(before) if len(before) > 1 else before[0]
-            rhs_free = _prescribed(
+            target = _baumgarte(
                 state.u,
-                fac.fixed,
+                active.dofs,
                 error_now,
                 active.targets(t1, dim),
                 error_before,
                 dt,
                 problem.alpha,
+            )
+            errors = active.split(error_now)
+        if fac.fixed.size:
+            rhs_free = _prescribed(
+                target[plan.base],
+                fac.fixed,
                 w,
                 rhs,
                 fac.free,
@@ -453,47 +565,73 @@ class Implicit:
                 fac.S_free_fixed.indices,
                 fac.S_free_fixed.data,
             )
-            errors = active.split(error_now)
             w[fac.free] = fac.factor.solve(rhs_free)
         else:
             w[:] = fac.factor.solve(rhs)
+        held_force = _NO_TARGETS
+        if correction is not None:
+            held_force = correction.holding_forces(w, target[plan.held])
+            fac.add_response(w, _on_dofs(held_force, correction.dofs, w.size), hth)
         contact_force = None
         if contact is not None:
-            context = StepContext(
-                t0,
-                dt,
-                theta,
-                state,
-                w.copy(),
-                lambda dofs: fac.response(dofs, hth),
-                lambda dofs: fac.delassus(dofs, hth),
-                fac,
-            )
+            context = self._context(state, dt, w.copy(), plan)
             contact_force = np.ascontiguousarray(contact(context), dtype=float)
             if contact_force.shape != w.shape:
                 raise SolverError(
                     f"the contact callback returned forces of shape {contact_force.shape}, "
                     f"body {body.name!r} needs {w.shape}"
                 )
-            fac.add_response(w, contact_force, hth)
+            if correction is None:
+                fac.add_response(w, contact_force, hth)
+            else:
+                change = correction.released_forces(contact_force)
+                held_force = held_force + change
+                fac.add_response(w, contact_force + _on_dofs(change, correction.dofs, w.size), hth)
+        reactions = np.empty(active.dofs.size)
         if fac.fixed.size:
             rows = fac.S_fixed_rows
-            reactions = _reactions(rows.indptr, rows.indices, rows.data, w, rhs, fac.fixed, hth)
+            eliminated = _reactions(rows.indptr, rows.indices, rows.data, w, rhs, fac.fixed, hth)
             if contact_force is not None:
-                reactions -= contact_force[fac.fixed]
-        else:
-            reactions = np.zeros(0)
+                eliminated -= contact_force[fac.fixed]
+            reactions[plan.base] = eliminated
+        reactions[plan.held] = held_force
 
         u1 = state.u + dt * w
         v1 = (w - (1 - theta) * state.v) / theta if problem.inertia else w
         zeta1 = fac.decay[:, None] * state.zeta + fac.gain[:, None] * w[None, :]
         new = State(t1, state.step + 1, u1, v1, w, zeta1, active.split(reactions), errors)
         energy = (
-            self._energy(problem, fac, state, new, f0, f1, reactions, contact_force)
+            self._energy(problem, fac, state, new, f0, f1, active.dofs, reactions, contact_force)
             if with_energy
             else None
         )
         return new, energy
+
+    def _context(self, state: State, dt: float, w_free: np.ndarray, plan: _Plan) -> StepContext:
+        """The contact solver's view of this step: the response of the plan's factorization,
+        corrected for the DOFs its correction holds."""
+        fac, correction, hth = plan.factored, plan.correction, dt * self.theta
+        if correction is None:
+            return StepContext(
+                state.t,
+                dt,
+                self.theta,
+                state,
+                w_free,
+                lambda dofs: fac.response(dofs, hth),
+                lambda dofs: fac.delassus(dofs, hth),
+                fac,
+            )
+        return StepContext(
+            state.t,
+            dt,
+            self.theta,
+            state,
+            w_free,
+            lambda dofs: correction.response(fac.response(dofs, hth), dofs),
+            lambda dofs: correction.delassus(fac.delassus(dofs, hth), dofs),
+            correction,
+        )
 
     def _energy(
         self,
@@ -503,6 +641,7 @@ class Implicit:
         new: State,
         f0: np.ndarray,
         f1: np.ndarray,
+        constrained: np.ndarray,
         reactions: np.ndarray,
         contact_force: np.ndarray | None,
     ) -> StepEnergy:
@@ -512,7 +651,7 @@ class Implicit:
         energy = StepEnergy()
         energy.work["gravity"] = float(du @ problem.gravity_force())
         energy.work["external"] = float(du @ (theta * f1 + (1 - theta) * f0))
-        energy.work["constraints"] = float(du[fac.fixed] @ reactions) if reactions.size else 0.0
+        energy.work["constraints"] = float(du[constrained] @ reactions) if reactions.size else 0.0
         if contact_force is not None:
             energy.work["contacts"] = float(du @ contact_force)
         if fac.M is not None:
