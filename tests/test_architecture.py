@@ -1,8 +1,10 @@
-"""The dependency direction is checked by machine: the core never loads mujoco or rerun.
+"""The dependency direction is checked by machine: the core never loads mujoco or rerun, and
+the scene layer loads mujoco only for a [mujoco] scene and rerun only when it records.
 
-Two guards, as STYLE.md asks: a fresh interpreter imports the FE core and looks at
-`sys.modules`, and ruff's banned-api rule (TID251), configured in pyproject.toml, flags an
-import of mujoco or rerun outside the folders allowed to make it.
+Two guards, as STYLE.md asks: fresh interpreters import the FE core (or run a scene with
+mujoco and rerun made unimportable) and look at `sys.modules`, and ruff's banned-api rule
+(TID251), configured in pyproject.toml, flags an import of mujoco or rerun outside the
+folders allowed to make it.
 """
 
 from __future__ import annotations
@@ -33,10 +35,15 @@ print(json.dumps({"eager": eager, "core": sorted(sys.modules)}))
 """
 
 
-def fresh_python(code: str) -> subprocess.CompletedProcess:
+def fresh_python(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
 
 
@@ -64,6 +71,71 @@ def test_every_core_module_imports_without_mujoco_or_rerun(loaded):
 
 def test_importing_softmj_does_not_pull_in_the_upper_layers(loaded):
     assert offenders(loaded["eager"], UPPER_LAYERS) == []
+
+
+# The scene layer: MuJoCo only for [mujoco] scenes, rerun only when recording ----------------
+
+SCENES = ROOT / "examples" / "scenes"
+
+#: `softmj run` on a short scene in a fresh interpreter with the `blocked` modules made
+#: unimportable; prints the exit code and the modules really loaded after importing the
+#: scene layer and after the run.
+RUN_PROBE = """
+import json, sys
+for name in {blocked!r}:
+    sys.modules[name] = None  # `import name` now raises ImportError
+def loaded():
+    return sorted(name for name, module in sys.modules.items() if module is not None)
+import softmj.runner, softmj.scene
+imported = loaded()
+from softmj import cli
+code = cli.main(["run", {scene!r}, "--duration", "0.05", "--json", {json!r}, "--quiet", *{extra!r}])
+print(json.dumps({{"code": code, "imported": imported, "loaded": loaded()}}))
+"""
+
+#: What the coupling layer and rerun's recorder are, for the checks below.
+COUPLING, RERUN = ("softmj.coupling", "mujoco"), ("softmj.recording.rerun_backend", "rerun")
+
+
+def run_scene(scene: str, tmp_path: Path, blocked: tuple[str, ...], extra=()) -> dict:
+    """The probe's report on examples/scenes/<scene>, with the run's summary."""
+    json_path = tmp_path / "summary.json"
+    code = RUN_PROBE.format(
+        blocked=blocked, scene=str(SCENES / scene), json=str(json_path), extra=list(extra)
+    )
+    result = fresh_python(code, timeout=900)  # a co-simulation may first compile its kernels
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    out["summary"] = json.loads(json_path.read_text())
+    return out
+
+
+def test_a_pure_fe_scene_runs_with_mujoco_and_rerun_unimportable(tmp_path):
+    """softmj.scene and softmj.runner load the core only, and a scene without [mujoco], run
+    without a recording, needs neither mujoco nor rerun."""
+    out = run_scene("hirai_push.toml", tmp_path, blocked=FORBIDDEN)
+    assert out["code"] == 0
+    assert out["summary"]["status"] == "ok" and out["summary"]["steps"] == 50
+    assert offenders(out["imported"], COUPLING + RERUN + ("softmj.bench",)) == []
+    assert offenders(out["loaded"], COUPLING + RERUN + ("softmj.bench",)) == []
+
+
+def test_recording_a_pure_fe_scene_needs_rerun_but_not_mujoco(tmp_path):
+    rrd = tmp_path / "run.rrd"
+    out = run_scene("hirai_push.toml", tmp_path, blocked=("mujoco",), extra=["--rrd", str(rrd)])
+    assert out["code"] == 0 and out["summary"]["status"] == "ok"
+    assert rrd.stat().st_size > 0
+    assert offenders(out["loaded"], COUPLING) == []
+    assert "softmj.recording.rerun_backend" in out["loaded"]
+
+
+def test_a_mujoco_scene_runs_through_the_coupling_layer(tmp_path):
+    """Positive control: the same probe on a [mujoco] scene loads mujoco and the coupling."""
+    pytest.importorskip("mujoco")
+    out = run_scene("push_2d.toml", tmp_path, blocked=("rerun",))
+    assert out["code"] == 0 and out["summary"]["status"] == "ok"
+    assert "mujoco" in out["loaded"] and "softmj.coupling.cosim" in out["loaded"]
+    assert offenders(out["loaded"], RERUN) == []
 
 
 def test_the_probe_would_notice_mujoco():
