@@ -22,7 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN = ("mujoco", "rerun")
 #: Layers above the core that `import softmj` must not pull in eagerly.
-UPPER_LAYERS = ("softmj.coupling", "softmj.recording", "softmj.bench")
+UPPER_LAYERS = ("softmj.coupling", "softmj.recording", "softmj.bench", "softmj.demos")
 
 PROBE = """
 import importlib, json, pkgutil, sys

@@ -3,7 +3,6 @@ names and divergence (expected values from closed forms or independent computati
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import mujoco
@@ -18,14 +17,11 @@ from softmj.coupling import (
     SoftBodySpec,
     action_reaction_mismatch,
 )
+from softmj.demos import grasp_lift_3d, push_2d
 from softmj.errors import ContactError, CouplingError, DivergenceError
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
-sys.path.insert(0, str(ROOT / "examples"))
-
-import grasp_lift_3d  # noqa: E402
-import push_2d  # noqa: E402
 
 
 def _block(nx: int = 13, ny: int = 7, material=None) -> Body:

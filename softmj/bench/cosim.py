@@ -3,8 +3,8 @@
 Three parts, each timed in this one process in interleaved rounds (the best round kept), so
 the ratios are fair on a noisy machine:
 
-1. The examples (examples/push_2d.py and examples/grasp_lift_3d.py of a source checkout, run
-   through their own `run`): the per-step split of `CoSimulation.timings` (MuJoCo step,
+1. The demos (softmj.demos.push_2d and softmj.demos.grasp_lift_3d, the examples' scenarios,
+   run through their own `run`): the per-step split of `CoSimulation.timings` (MuJoCo step,
    contact detection, soft solve with the contacts, exchange), the coupling step over the
    bare soft step of the same body (the same Body stepped alone, gravity on, no contact),
    also with the same scenario played alone (no measurements between the steps and the
@@ -27,14 +27,10 @@ the ratios are fair on a noisy machine:
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import re
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
-from types import ModuleType
 
 import mujoco
 import numpy as np
@@ -47,7 +43,9 @@ from softmj.core.meshgen import box
 from softmj.core.rheology import Elastic, KelvinVoigt
 from softmj.core.simulation import Simulation
 from softmj.coupling import CoSimulation, Phase, ScenarioRunner, SoftBodySpec, Timings
-from softmj.errors import DivergenceError, SoftMJError
+from softmj.demos import grasp_lift_3d as grasp
+from softmj.demos import push_2d as push
+from softmj.errors import DivergenceError
 from softmj.resources import model_path
 
 DT = 1e-3  # [s]
@@ -63,22 +61,7 @@ BAD_E, BAD_NU, BAD_DENSITY, BAD_DAMPING = 1e4, 0.3, 1000.0, 0.01
 FINER_PUSH_NODES, FINER_PUSH_DURATION = ((49, 25), (97, 49)), 0.8
 
 
-# Part 1: the examples --------------------------------------------------------------------------
-
-
-def example(name: str) -> ModuleType:
-    """An example module of the source checkout (examples/<name>.py), loaded by path."""
-    path = Path(__file__).resolve().parents[2] / "examples" / f"{name}.py"
-    if not path.is_file():
-        raise SoftMJError(f"softmj bench cosim runs the examples of a source checkout: no {path}")
-    module_name = f"softmj_bench_example_{name}"
-    if module_name in sys.modules:
-        return sys.modules[module_name]
-    spec = importlib.util.spec_from_file_location(module_name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[module_name] = module
-    spec.loader.exec_module(module)
-    return module
+# Part 1: the demos -----------------------------------------------------------------------------
 
 
 def bare_step_seconds(cosim: CoSimulation, body: str, steps: int = 300) -> float:
@@ -118,8 +101,7 @@ Case = tuple[Callable[[], dict], Callable[[], float], Callable[[], float]]
 
 
 def example_cases(quick: bool) -> dict[str, Case]:
-    """The examples' cases (`Case`), and without --quick the push on finer meshes."""
-    push, grasp = example("push_2d"), example("grasp_lift_3d")
+    """The demos' cases (`Case`), and without --quick the push on finer meshes."""
     push_duration = 0.5 if quick else 1.5
     grasp_hold, grasp_scale = (0.3, 0.4) if quick else (2.0, 1.0)
     cases = {
@@ -142,12 +124,12 @@ def example_cases(quick: bool) -> dict[str, Case]:
     # The push on finer meshes: how the ratio goes with the body's size (the contact set
     # along the table grows with the mesh, and its dense solve with it).
     for nodes in () if quick else FINER_PUSH_NODES:
-        cases[f"push_2d {nodes[0]}x{nodes[1]}"] = finer_push(push, nodes)
+        cases[f"push_2d {nodes[0]}x{nodes[1]}"] = finer_push(nodes)
     return cases
 
 
-def finer_push(push: ModuleType, nodes: tuple[int, int]) -> Case:
-    """The push example's `Case` on a mesh of nodes[0] x nodes[1] nodes."""
+def finer_push(nodes: tuple[int, int]) -> Case:
+    """The push demo's `Case` on a mesh of nodes[0] x nodes[1] nodes."""
     return (
         lambda: push.run(duration=FINER_PUSH_DURATION, nodes=nodes),
         lambda: scenario_alone_ms(
@@ -163,8 +145,8 @@ def example_table(quick: bool, rounds: int) -> dict:
     (the round with the least coupling step; the least bare step over the rounds). A short
     warm-up run first loads (or, on a fresh install, compiles) the numba kernels."""
     cases = example_cases(quick)
-    example("push_2d").run(duration=0.05)
-    example("grasp_lift_3d").run(hold=0.05, scale=0.2)
+    push.run(duration=0.05)
+    grasp.run(hold=0.05, scale=0.2)
     best: dict[str, dict] = {}
     bare, alone = dict.fromkeys(cases, math.inf), dict.fromkeys(cases, math.inf)
     for _ in range(rounds):
