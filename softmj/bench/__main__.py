@@ -1,10 +1,13 @@
-"""Benchmarks: `python -m softmj.bench core|effects|cosim [--quick] [--json]` (figures, not tests).
+"""Benchmarks: `python -m softmj.bench core|effects|cosim|contact [--quick] [--json]` (figures).
 
 core      step cost, MuJoCo flex beside it, what accuracy costs (softmj.bench.core)
 effects   per-step cost of each scene effect; switched-off effects cost nothing
           (softmj.bench.effects)
 cosim     coupling step split and cost over the bare soft step, grasp-lift real-time factor,
           MuJoCo flex pushed by the same finger, the BADQACC case (softmj.bench.cosim)
+contact   the soft step with its contact solve (FE core only) against the bare step, by
+          cube size: held, changing and first contact sets, a grip constraint starting and
+          ending, growth in the contact count (softmj.bench.contact)
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import importlib
 import json
 import sys
 
-SUITES = ("core", "effects", "cosim")
+SUITES = ("core", "effects", "cosim", "contact")
 
 
 def main(argv: list[str] | None = None) -> int:
