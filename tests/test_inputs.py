@@ -11,6 +11,7 @@ import pytest
 from softmj import (
     Body,
     ConstraintError,
+    ContactError,
     Elastic,
     GeneralizedMaxwell,
     KelvinVoigt,
@@ -20,6 +21,7 @@ from softmj import (
     Maxwell,
     Mesh,
     MeshError,
+    Placement,
     Simulation,
     SoftMJError,
     SolverError,
@@ -27,7 +29,9 @@ from softmj import (
     StandardLinearSolid,
     ThreeElement,
     rectangle,
+    rotation_about,
 )
+from softmj.core.contact import ContactSet
 from softmj.core.integrators import Implicit
 
 NAN, INF = math.nan, math.inf
@@ -351,3 +355,29 @@ def test_quasi_static_body_with_supports_steps():
     s.fix("base", [0, 1, 2])
     s.add_load("pull", [7], [[0.0, 1.0]])
     assert np.isfinite(s.step().u).all()
+
+
+# Contact geometry: the core's own error, not the coupling's --------------------------------
+
+
+def test_placement_refusals_are_contact_errors_naming_the_value():
+    refuses(lambda: Placement(dim=4), ContactError, "dim must be 2 or 3", "4")
+    refuses(lambda: Placement(dim=3, position=[0.0, NAN, 0.0]), ContactError, "position")
+    refuses(lambda: Placement(dim=3, rotation=np.diag([1.0, 1.0, -1.0])), ContactError, "proper")
+    turned = rotation_about([1, 0, 0], 0.3)
+    refuses(lambda: Placement(dim=2, rotation=turned), ContactError, "about world y")
+    refuses(lambda: rotation_about([0, 0, 0], 1.0), ContactError, "non-zero 3-vector", "[0, 0, 0]")
+
+
+def test_contact_set_refusals_are_contact_errors():
+    good = dict(
+        nodes=[0],
+        normal=[[0.0, 1.0]],
+        gap=[0.0],
+        obstacle_velocity=np.zeros((1, 2)),
+        friction=[0.1],
+        obstacle=[0],
+    )
+    assert ContactSet(**good).size == 1
+    refuses(lambda: ContactSet(**{**good, "friction": [-0.1]}), ContactError, "friction")
+    refuses(lambda: ContactSet(**{**good, "gap": [INF]}), ContactError, "gap")

@@ -187,6 +187,13 @@ BAD = {
         "scenario",
         "duration must be > 0",
     ),
+    "2D pose turned out of the x-z plane": (
+        edited(
+            "thickness = 0.01\n", "thickness = 0.01\npose = { axis = [1, 0, 0], angle_deg = 30 }\n"
+        ),
+        "bodies[0].pose.axis",
+        "must be about world y",
+    ),
     "duplicate body name": (
         BASE + BASE[BASE.index("[[bodies]]") : BASE.index("[[bodies.constraints]]")],
         "bodies[1].name",
