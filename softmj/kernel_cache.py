@@ -26,8 +26,8 @@ from numba.core import config, event
 
 ENV_VAR = "SOFTMJ_CACHE_DIR"
 PACKAGE = Path(__file__).resolve().parent
-#: What the first compile of a co-simulation's kernels takes (`softmj demo`, fresh install).
-FIRST_COMPILE = "about 2 min"
+#: What the first compile of a co-simulation's kernels took (`softmj demo`, 80 s of CPU).
+FIRST_COMPILE = "about 80 s"
 _IMPORTS_NUMBA = re.compile(rb"^[ \t]*(import|from)[ \t]+numba\b", re.MULTILINE)
 
 logger = logging.getLogger(__name__)
@@ -101,8 +101,8 @@ class _CompileNotice(event.Listener):
             return
         self.told = True
         logger.info(
-            "%s: compiling numba kernels into %s (first run after an install or an update;"
-            " a co-simulation's take %s, once)...",
+            "%s: compiling numba kernels into %s (first run after an install or an update:"
+            " %s for a co-simulation, once)...",
             self.package,
             self.directory,
             FIRST_COMPILE,
