@@ -424,9 +424,11 @@ def _stays_clear(
     margin,
     dt,
     reference,
+    cleared,
 ) -> bool:
     """True if no node can be a candidate now (`_candidates_in_frames` would find none),
-    given the clearances measured at `reference` (see there; arguments as there).
+    given the clearances measured at `reference` (see there; arguments as there) for the
+    nodes `cleared` (k,): false if `nodes` are not those.
 
     A node moved by at most d = max |X - X_ref| since, a bounded shape by at most
     e = |p - p_ref| + |R - R_ref|_F rbound (every point of it, rigidly; a plane, only if its
@@ -437,9 +439,13 @@ def _stays_clear(
     position, rotation, angular, linear = frame_motion(xpos, xmat, cvel, com, roots, ids, bodies)
     clearance, points, origins, axes = reference
     k, dim = nodes.size, frame.shape[1]
+    if cleared.size != k:
+        return False
     moved, fastest = 0.0, 0.0
     for a in range(k):
         node = nodes[a]
+        if node != cleared[a]:
+            return False
         if not -rest.shape[0] <= node < rest.shape[0]:
             raise IndexError("a contact node index is out of range")
         square = speed = 0.0
@@ -524,8 +530,9 @@ class Detector:
         self.shapes = (table.kinds, table.sizes, table.lower, table.upper, table.friction)
         self.margin = float(margin)
         self.friction = -np.inf if friction is None else float(friction)
-        self._clear_of: np.ndarray | None = None  # the nodes last found clear of every geom
-        self._reference: tuple[np.ndarray, ...] = ()  # what they were found clear at
+        self._clear = False  # the last search found nothing: for the nodes _cleared ...
+        self._cleared = np.empty(0, dtype=np.int64)
+        self._reference: tuple[np.ndarray, ...] = ()  # ... at this reference
         self._none = ContactSet.empty(3)  # the empty set found then
 
     def find(
@@ -595,14 +602,14 @@ class Detector:
         where `reads_frames`.
 
         After a search that found nothing, the next steps first check, in one cheaper call,
-        whether the nodes and geoms moved too little since for any node to come within
-        reach (`_stays_clear`); while so they return no candidates without searching.
+        whether the same nodes and the geoms moved too little since for any node to come
+        within reach (`_stays_clear`); while so they return no candidates without searching.
         """
         table = self.table
         if nodes.size == 0 or not table.geoms:
             return ContactSet.empty(placement.dim)
         origin, frame = placement.position, placement.frame
-        if self._clear_of is nodes and _stays_clear(
+        if self._clear and _stays_clear(
             rest,
             u,
             velocities,
@@ -617,6 +624,7 @@ class Detector:
             self.margin,
             dt,
             self._reference,
+            self._cleared,
         ):
             return self._none
         if not self._reference or self._reference[1].shape[0] != nodes.size:
@@ -627,6 +635,7 @@ class Detector:
                 np.empty((g, 3)),
                 np.empty((g, 3, 3)),
             )
+            self._cleared = np.empty(nodes.size, dtype=np.int64)
         found = _contact_set(
             _candidates_in_frames(
                 rest,
@@ -647,10 +656,10 @@ class Detector:
                 self._reference,
             )
         )
-        if found.nodes.size:
-            self._clear_of = None
-        else:  # returned again while the nodes stay clear
-            self._clear_of, self._none = nodes, found
+        self._clear = not found.nodes.size
+        if self._clear:  # returned again while these nodes stay clear
+            self._cleared[:] = nodes
+            self._none = found
         return found
 
 
