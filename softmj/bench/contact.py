@@ -20,11 +20,16 @@ Scenarios and bare steps are timed in interleaved rounds in this one process: pe
 median step of a round, the least over the rounds, so the ratios to bare are fair on a noisy
 machine. The growth exponent is the least-squares slope of log step time against log
 contacts across the pad's sizes (n * n contacts each).
+
+On a shared machine run it with OPENBLAS_NUM_THREADS=1: threaded dense solves of a few
+hundred contacts wait on busy cores (steps then take ten times longer, erratically); the
+result records the setting.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import time
 from collections.abc import Sequence
@@ -291,7 +296,13 @@ def run(quick: bool = False, sizes: Sequence[int] | None = None) -> dict:
         measured = [r for r in pad if r["classes"][name]["ms"] is not None]
         points = [(r["contacts"], r["classes"][name]["ms"]) for r in measured]
         exponents[name] = growth_exponent(*zip(*points, strict=True)) if points else math.nan
-    return {"dt": DT, "rounds": rounds, "rows": rows, "growth_exponent": exponents}
+    return {
+        "dt": DT,
+        "rounds": rounds,
+        "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
+        "rows": rows,
+        "growth_exponent": exponents,
+    }
 
 
 COLUMNS = (*CLASSES, "constraint")
@@ -307,7 +318,8 @@ def report(result: dict) -> str:
     """A plain-text rendering of `run`'s result."""
     lines = [
         f"Contact step cost at dt = {result['dt'] * 1e3:g} ms, FE core only: ms per step "
-        f"(x bare), best of {result['rounds']} interleaved rounds",
+        f"(x bare), best of {result['rounds']} interleaved rounds, OPENBLAS_NUM_THREADS "
+        f"{result['openblas_threads']}",
         f"  {'cube':<6}{'scenario':<9}{'dofs':>7}{'contacts':>9}{'bare':>8}"
         + "".join(f"{name:>16}" for name in COLUMNS),
     ]
