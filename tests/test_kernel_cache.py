@@ -151,6 +151,7 @@ def test_no_writable_directory_keeps_numbas_default_and_warns(
 
 @pytest.mark.parametrize("xdg", ["", "xdg"])
 def test_the_root_is_the_users_cache_directory_unless_set(tmp_path, monkeypatch, xdg) -> None:
+    """~/.cache/softmj/numba, $XDG_CACHE_HOME for ~/.cache if set; $SOFTMJ_CACHE_DIR over both."""
     monkeypatch.delenv(kernel_cache.ENV_VAR, raising=False)
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / xdg) if xdg else "")
