@@ -20,7 +20,7 @@ class _Explicit:
         self._key: tuple | None = None
 
     def system(self, problem: Problem, active: ActiveSet) -> FirstOrderSystem:
-        key = (active.key, id(problem.body))
+        key = (active.key, problem.serial)
         if self._system is None or self._key != key:
             self._system = FirstOrderSystem(problem, active, self.name)
             self._key = key
