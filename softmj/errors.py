@@ -30,6 +30,11 @@ class DivergenceError(SolverError):
     """The state stopped being finite or blew up; names the body, step and quantity."""
 
 
+class ContactSolveError(SolverError):
+    """The contact solve of a step missed its tolerance, also after its retry; names the
+    body, step, time, residual, tolerance and contact count (softmj.core.contact_contract)."""
+
+
 class ContactError(SoftMJError, ValueError):
     """Contact input the FE core refuses: a contact set, an obstacle, a shape, a body's
     placement in the world, or a contact-solver option is malformed or out of range."""

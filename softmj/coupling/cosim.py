@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from softmj.core.contact import ContactResult, ContactSolver
+from softmj.core.contact_contract import solve_within_tolerance
 from softmj.core.integrators.implicit import Implicit, StepContext
 from softmj.coupling.detect import GeomStates, GeomTable, find_candidates, geom_table
 from softmj.coupling.exchange import body_step
@@ -36,7 +37,7 @@ from softmj.coupling.grasp import Grasp, anchor
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, lookup, names
 from softmj.coupling.record import BodyStep, StepRecord, Timings
 from softmj.coupling.soft_body import DEFAULT_MARGIN, SoftBody, SoftBodySpec
-from softmj.errors import CouplingError, DivergenceError
+from softmj.errors import ContactSolveError, CouplingError, DivergenceError
 
 __all__ = ["DEFAULT_GRASP_MARGIN", "DEFAULT_MARGIN", "CoSimulation", "SoftBody", "SoftBodySpec"]
 
@@ -321,7 +322,9 @@ class CoSimulation:
 
         def contact(context: StepContext) -> np.ndarray:
             soft.check_free(context)
-            solved.append(soft.solver.solve(context, candidates, soft.dim))
+            solved.append(
+                solve_within_tolerance(soft.solver, context, candidates, soft.dim, soft.name)
+            )
             return solved[0].force
 
         in_contact = candidates.nodes.size > 0
@@ -329,8 +332,8 @@ class CoSimulation:
             soft.solver.reset()
         try:
             soft.sim.step(contact=contact if in_contact else None)
-        except DivergenceError as error:
-            raise DivergenceError(f"{error}; nothing was sent to MuJoCo") from error
+        except (DivergenceError, ContactSolveError) as error:
+            raise type(error)(f"{error}; nothing was sent to MuJoCo") from error
         if solved:
             forces, nodal = solved[0].forces, solved[0].force
         else:
