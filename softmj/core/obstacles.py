@@ -19,6 +19,7 @@ import numpy as np
 
 from softmj.core.body import Body
 from softmj.core.contact import ContactResult, ContactSet, ContactSolver, candidates
+from softmj.core.contact_contract import solve_within_tolerance
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.shapes import (
     Hull,
@@ -128,7 +129,8 @@ class ObstacleContact:
 
     Each step it tests the body's boundary nodes at their current positions
     (mesh.points + u) against every obstacle, keeps those with gap < margin and solves them with
-    a `ContactSolver`; it returns the contact force on the body [N], shape (n_dofs,), and keeps
+    a `ContactSolver` held to its tolerance (`softmj.core.contact_contract`: ContactSolveError
+    if it misses); it returns the contact force on the body [N], shape (n_dofs,), and keeps
     the full `ContactResult` in `last`.
 
     A 2D body lives in a plane of the 3D world: plane "xz" (default, MuJoCo's convention)
@@ -202,5 +204,7 @@ class ObstacleContact:
 
     def __call__(self, context: StepContext) -> np.ndarray:
         contacts = self.detect(context.state.u, context.t0)
-        self.last = self.solver.solve(context, contacts, self.body.dim)
+        self.last = solve_within_tolerance(
+            self.solver, context, contacts, self.body.dim, self.body.name
+        )
         return self.last.force
