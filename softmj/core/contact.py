@@ -167,7 +167,8 @@ class ContactResult(NamedTuple):
         iterations: PGS sweeps done (0 when the active-set Newton settled on its own).
         newton_iterations: Newton steps done (active-set and polish).
         residual: final natural-map residual relative to the velocity scale.
-        converged: residual <= rtol.
+        converged: residual <= rtol (a step holds the solve to it and stops with
+            ContactSolveError otherwise: softmj.core.contact_contract).
     """
 
     contacts: ContactSet
@@ -225,7 +226,7 @@ def solve_contacts(
             (softmj.core.delassus) active-set Newton steps from the statuses it implies and
             falls back to PGS only if they do not settle; without one it runs PGS from zero.
         rtol: the solve stops when the residual [m/s] is below rtol times the velocity scale.
-        max_iterations: cap on PGS sweeps (a warning is logged when it is hit).
+        max_iterations: cap on PGS sweeps (the result is then not converged).
         newton_every: after every this many PGS sweeps without convergence, try up to
             NEWTON_STEPS semismooth Newton steps from the PGS iterate (the best is kept).
         max_push_out_speed: if set [m/s], an existing penetration is removed at most this fast
@@ -308,7 +309,7 @@ def _solved(
         sweeps, newton, residual = 0, 0, 0.0
     converged = residual <= rtol
     if not converged:
-        logger.warning(
+        logger.debug(
             "contact solve stopped after %d sweeps and %d Newton steps, relative residual "
             "%.3g (rtol %.3g, %d contacts)",
             sweeps,
