@@ -522,7 +522,7 @@ def test_a_force_on_rows_not_solved_yet_is_applied_exactly() -> None:
         return push
 
     new, _ = sim.integrator.step(sim.problem, sim.state, sim.dt, contact=contact)
-    fac, hth = sim.integrator._factored, sim.dt * sim.integrator.theta
+    fac, hth = sim.integrator._plan.factored, sim.dt * sim.integrator.theta
     free = fac.free
     expected = seen[0].w_free.copy()
     expected[free] += spla.spsolve(fac.S[free][:, free].tocsc(), hth * push[free])

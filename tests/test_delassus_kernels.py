@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from softmj.core import delassus
 from softmj.core.delassus import Delassus, contact_frames, local_delassus, newton, solve
@@ -299,7 +300,7 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
 def _solved(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> np.ndarray:
     """`_memo_solve` on copies (A in C order, as the Newton step builds it)."""
     x = b.copy()
-    assert delassus._memo_solve(np.ascontiguousarray(A), x, symmetric, key, memo) == 0
+    assert delassus._memo_solve(np.ascontiguousarray(A), x, symmetric, key, memo)
     return x
 
 
@@ -325,7 +326,7 @@ def test_newton_solves_factor_anew_with_cholesky_or_lu_and_match_numpy() -> None
             x = _solved(A, b, symmetric, key, memo)
             np.testing.assert_allclose(x, np.linalg.solve(kept, b), rtol=1e-10, atol=1e-12)
             np.testing.assert_array_equal(A, kept)
-            assert memo[0][:2].tolist() == [m, kind]
+            assert (memo.size[0], memo.kind[0], memo.factored[0]) == (m, kind, 1)
 
 
 def _factored_spd(m: int, seed: int):
@@ -353,20 +354,19 @@ def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -
     """A factor kept for the same key serves the same matrix (exact to round-off) and a
     matrix moved a little (iterative refinement to a backward error below 1e-13) without
     being factored again; a matrix moved far, or another key, is factored anew. Checked
-    against np.linalg.solve, and by whether the kept factor changed."""
+    against np.linalg.solve, and by the memo's counts of refined solves and factorizations."""
     m = 40
     A, b, key, memo, E = _factored_spd(m, seed=5)
-    factor = memo[2].copy()
-    for moved in (A, A + 1e-8 * (E + E.T), A + 1e-3 * (E + E.T)):
+    for refined, moved in enumerate((A, A + 1e-8 * (E + E.T), A + 1e-3 * (E + E.T)), 1):
         _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
-        np.testing.assert_array_equal(memo[2], factor)  # no new factor: refined on the old
+        assert (memo.refined[0], memo.factored[0]) == (refined, 1)  # refined on the old
     far = A + 0.5 * m * np.eye(m)
     np.testing.assert_allclose(_solved(far, b, True, key, memo), np.linalg.solve(far, b))
-    assert not np.array_equal(memo[2], factor)  # factored anew
-    factor = memo[2].copy()
+    assert (memo.refined[0], memo.factored[0]) == (3, 2)  # factored anew
     other = key[::-1].copy()
     np.testing.assert_allclose(_solved(far, b, True, other, memo), np.linalg.solve(far, b))
-    np.testing.assert_array_equal(memo[1][:m], other)  # the new factor is kept for its key
+    assert (memo.refined[0], memo.factored[0]) == (3, 3)
+    np.testing.assert_array_equal(memo.key[:m], other)  # the new factor is kept for its key
 
 
 def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_new_one() -> None:
@@ -376,22 +376,37 @@ def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_ne
     anew), to the same backward error; one moved past LAGGED_RATE is factored anew."""
     m = 96
     A, b, key, memo, E = _factored_spd(m, seed=11)
-    factor = memo[2].copy()
     for scale, refined in ((0.6, True), (6.0, False)):
         moved = A + scale * (E + E.T)
         rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
         assert (0.1 < rate < delassus.LAGGED_RATE) if refined else rate > delassus.LAGGED_RATE
+        factored = memo.factored[0]
         _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
-        assert np.array_equal(memo[2], factor) == refined
+        assert memo.factored[0] == factored + (not refined)
 
 
 def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> None:
-    """A singular matrix: dgetrf's info > 0, the right-hand side untouched and no factor
-    kept (the next solve factors afresh)."""
+    """A singular matrix (not positive definite, and a zero pivot in LU): reported, the
+    right-hand side untouched and no factor kept (the next solve factors afresh)."""
     A = np.ones((3, 3))
     b = np.array([1.0, 2.0, 3.0])
     memo = delassus.factor_memo(3)
     x = b.copy()
-    assert delassus._memo_solve(A, x, True, np.arange(3, dtype=np.int64), memo) > 0
+    assert not delassus._memo_solve(A, x, True, np.arange(3, dtype=np.int64), memo)
     np.testing.assert_array_equal(x, b)
-    assert memo[0][1] == delassus._NO_FACTOR
+    assert memo.kind[0] == delassus._NO_FACTOR
+
+
+@pytest.mark.parametrize("m", [1, 5, 33])
+def test_lu_is_lapack_dgetrf_factor_and_row_swaps(m: int) -> None:
+    """`_lu_in_place` gives scipy.linalg.lu_factor's (LAPACK dgetrf's) factor to round-off
+    and the same row swaps, on a matrix whose pivoting swaps rows."""
+    rng = np.random.default_rng(70 + m)
+    A = rng.standard_normal((m, m))
+    expected, expected_pivots = scipy.linalg.lu_factor(A)
+    factor, pivots = A.copy(), np.empty(m, np.int64)
+    assert delassus._lu_in_place(factor, pivots)
+    np.testing.assert_array_equal(pivots, expected_pivots)
+    np.testing.assert_allclose(factor, expected, rtol=1e-12, atol=1e-13)
+    if m > 1:
+        assert (pivots != np.arange(m)).any()

@@ -37,7 +37,17 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from softmj.core.delassus import UNKNOWN, contact_dofs, factor_memo, local_memo, solve_step
+from softmj.core.delassus import (
+    UNKNOWN,
+    ContactStep,
+    FactorMemo,
+    SolveOptions,
+    SolverState,
+    contact_dofs,
+    factor_memo,
+    local_memo,
+    solve_step,
+)
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import ContactError
@@ -213,7 +223,7 @@ def solve_contacts(
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
     max_push_out_speed: float | None = None,
     newton_every: int = DEFAULT_NEWTON_EVERY,
-    memo: tuple[np.ndarray, ...] | None = None,
+    memo: FactorMemo | None = None,
 ) -> ContactResult:
     """Contact forces satisfying Signorini and Coulomb at the end of the step.
 
@@ -240,16 +250,15 @@ def solve_contacts(
     constraint reaction carries their load.
     """
     c = contacts.size
-    cap = _push_out_cap(max_push_out_speed)
+    options = SolveOptions(_push_out_cap(max_push_out_speed), rtol, max_iterations, newton_every)
     warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
-    if memo is None or memo[1].size < c * dim:
+    if memo is None or memo.key.size < c * dim:
         memo = factor_memo(c * dim)
-    options = (cap, rtol, max_iterations, newton_every, memo, _NO_LOCAL)
-    unknown = np.full(c, UNKNOWN, np.int64)
+    state = SolverState(memo, _NO_LOCAL, np.full(c, UNKNOWN, np.int64))
     dofs = contact_dofs(contacts.nodes, dim)
     W = context.delassus(dofs) if c else _NO_FORCES
     return _solved(
-        context, contacts, dim, dofs, warm, warm_start is not None, unknown, options, W, False
+        context, contacts, dim, dofs, warm, warm_start is not None, W, False, options, state
     )
 
 
@@ -267,43 +276,36 @@ def _solved(
     dofs: np.ndarray,
     warm: np.ndarray,
     newton_first: bool,
-    statuses: np.ndarray,
-    options: tuple,
     W: np.ndarray,
     block_kept: bool,
+    options: SolveOptions,
+    state: SolverState,
 ) -> ContactResult:
     """`solve_contacts` on checked arguments: the contacts' DOFs (`contact_dofs`), warm (c,
-    dim) floats, the contacts' statuses in the last solve (c,) (softmj.core.delassus.UNKNOWN
-    if not known; overwritten with the new ones), the options (cap on the push-out speed
-    [m/s], rtol, max_iterations, newton_every, a factor memo of room c dim, a local memo),
-    the Delassus block W of the DOFs (`StepContext.delassus`) and whether it is the block
-    the local memo was made from (`softmj.core.delassus.solve_step`)."""
+    dim) floats, the Delassus block W of the DOFs (`StepContext.delassus`) and whether it is
+    the block the state's local memo was made from, and the solve's options and state
+    (`softmj.core.delassus.solve_step`; the state's factor of room c dim, its statuses of
+    the c contacts)."""
     c = contacts.nodes.size
     if c and contacts.normal.shape[1] != dim:
         raise ContactError(f"contacts have dimension {contacts.dim}, the body {dim}")
-    cap, rtol, max_iterations, newton_every, memo, local = options
+    rtol = options.rtol
     if c:
-        forces, force, sweeps, newton, residual = solve_step(
+        step = ContactStep(
             W,
+            block_kept,
             contacts.normal,
             context.w_free,
             dofs,
             contacts.obstacle_velocity,
             contacts.gap,
             context.dt,
-            cap,
             contacts.friction,
             contacts.nodes,
             warm,
-            rtol,
-            max_iterations,
-            newton_every,
             newton_first,
-            memo,
-            statuses,
-            block_kept,
-            local,
         )
+        forces, force, sweeps, newton, residual = solve_step(step, options, state)
     else:
         forces, force = np.zeros((0, dim)), np.zeros(context.w_free.size)
         sweeps, newton, residual = 0, 0, 0.0
@@ -327,18 +329,17 @@ class ContactSolver:
     so a persistent contact set is solved by one or two active-set Newton steps, on the
     Newton factor kept from the last step while the contacts and their statuses stay. The
     first Newton step of a contact set that persists takes the statuses the last step ended
-    with, so an unchanged set is solved in one step."""
+    with, so an unchanged set is solved in one step. The Delassus block of the same nodes on
+    the same factorization (`StepContext.factorization`) is kept too."""
 
     # what the last solve leaves for the next (set by `reset` and `solve`)
     _keys_last: np.ndarray
     _forces: np.ndarray
     _nodes: np.ndarray
     _obstacles: np.ndarray
-    _memo: tuple[np.ndarray, ...]
-    _options: tuple  # _solved's options, with _memo
+    _state: SolverState  # the Newton factor, the local memo and the contacts' statuses
     _block: np.ndarray | None  # the last Delassus block (the local memo's) ...
-    _factorization: object  # ... and the factorization it came from (StepContext)
-    _statuses: np.ndarray
+    _factorization: int  # ... and the factorization it came from (StepContext)
 
     def __init__(
         self,
@@ -349,11 +350,15 @@ class ContactSolver:
         self._rtol = positive(rtol, "rtol", ContactError)
         self._max_iterations = int(max_iterations)
         self._max_push_out_speed = max_push_out_speed
-        self._cap = _push_out_cap(max_push_out_speed)
-        self._use_memo(_NO_MEMO)
+        self._options = SolveOptions(
+            _push_out_cap(max_push_out_speed),
+            self._rtol,
+            self._max_iterations,
+            DEFAULT_NEWTON_EVERY,
+        )
         self.reset()
 
-    # The options are fixed when the solver is made: each solve passes them on as one tuple.
+    # The options are fixed when the solver is made: each solve passes them on as one record.
     @property
     def rtol(self) -> float:
         return self._rtol
@@ -376,50 +381,33 @@ class ContactSolver:
 
     def solve(self, context: StepContext, contacts: ContactSet, dim: int) -> ContactResult:
         c = contacts.nodes.size
-        keys, warm, dofs = _warm_start(
+        keys, warm, dofs, same_contacts, same_nodes = _warm_start(
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
-        if warm is not self._forces or self._statuses.size != c:
-            self._statuses = np.full(c, UNKNOWN, np.int64)  # other contacts
-        if self._memo[1].size < c * dim:  # room to spare: contact sets vary
-            self._use_memo(factor_memo(2 * c * dim))
-        last, same_factorization = self._block, context.factorization is self._factorization
-        if last is not None and warm is self._forces and same_factorization:
-            W, kept = last, True  # the same contacts, in order, on the same factorization
-        else:
-            W = context.delassus(dofs)
-            kept = W is last  # the factorization keeps the last block it made
-        self._block, self._factorization = W, context.factorization
-        result = _solved(
-            context, contacts, dim, dofs, warm, True, self._statuses, self._options, W, kept
+        state = self._state
+        if state.factor.key.size < c * dim:  # room to spare: contact sets vary
+            room = 2 * c * dim
+            state = SolverState(factor_memo(room), local_memo(room), state.statuses)
+        if not same_contacts or state.statuses.size != c:  # other contacts
+            state = state._replace(statuses=np.full(c, UNKNOWN, np.int64))
+        kept = (
+            same_nodes and self._block is not None and context.factorization == self._factorization
         )
+        W = self._block if kept else context.delassus(dofs)
+        self._block, self._factorization, self._state = W, context.factorization, state
+        result = _solved(context, contacts, dim, dofs, warm, True, W, kept, self._options, state)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
         self._nodes, self._obstacles = contacts.nodes, contacts.obstacle
         return result
 
     def reset(self) -> None:
-        """Forget the warm start and the Newton factor (shared empty arrays: a body out of
-        contact resets every step)."""
-        self._keys_last = self._nodes = self._obstacles = self._statuses = _NO_INTS
+        """Forget the warm start, the Newton factor and the Delassus block (shared empty
+        arrays: a body out of contact resets every step)."""
+        self._keys_last = self._nodes = self._obstacles = _NO_INTS
         self._forces = _NO_FORCES
-        self._block = self._factorization = None
-        if self._memo is not _NO_MEMO:
-            self._use_memo(_NO_MEMO)
-
-    def _use_memo(self, memo: tuple[np.ndarray, ...]) -> None:
-        """Keep the Newton factor in `memo` and the contacts' operator in a local memo of the
-        same room, with the solve's options (made once per memo)."""
-        self._memo = memo
-        local = _NO_LOCAL if memo is _NO_MEMO else local_memo(memo[1].size)
-        self._options = (
-            self._cap,
-            self._rtol,
-            self._max_iterations,
-            DEFAULT_NEWTON_EVERY,
-            memo,
-            local,
-        )
+        self._block, self._factorization = None, _NO_FACTORIZATION
+        self._state = _NO_STATE
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -429,26 +417,33 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 
 # What a reset solver holds: empty and read-only (a solve replaces them before writing).
 _NO_INTS, _NO_FORCES = _read_only(np.zeros(0, np.int64)), _read_only(np.zeros((0, 0)))
-_NO_MEMO = tuple(_read_only(array) for array in factor_memo(0))
 _NO_LOCAL = local_memo(0)  # no room: each solve makes its operator afresh
+_NO_STATE = SolverState(
+    FactorMemo(*(_read_only(array) for array in factor_memo(0))), _NO_LOCAL, _NO_INTS
+)
+#: No factorization has this number (`StepContext.factorization`).
+_NO_FACTORIZATION = -1
 
 
 @numba.njit(cache=True)
 def _warm_start(
     nodes: np.ndarray, obstacles: np.ndarray, last_keys: np.ndarray, last_forces: np.ndarray, d: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]:
     """One int64 key per (node, obstacle) contact (obstacle ids taken modulo 2**32), each
-    contact's last force (c, d) by key: `last_forces` itself when the contacts are the last
-    ones in the same order, zero for a contact not among them; and the contacts' DOFs
-    (`contact_dofs`, made here too: one compiled call per solve)."""
+    contact's last force (c, d) by key (zero for a contact not among the last ones), the
+    contacts' DOFs (`contact_dofs`, made here too: one compiled call per solve), whether the
+    contacts are the last ones in the same order (their warm start is then `last_forces`
+    itself) and whether their nodes are (their DOFs are then the last ones)."""
     c = nodes.size
     keys = np.empty(c, np.int64)
+    same_nodes = c == last_keys.size
     for i in range(c):
         keys[i] = (nodes[i] << 32) | (obstacles[i] & 0xFFFFFFFF)
+        same_nodes = same_nodes and last_keys[i] >> 32 == nodes[i]
     dofs = contact_dofs(nodes, d)
     known = last_forces.shape[1] == d and last_keys.size > 0
     if known and c == last_keys.size and (keys == last_keys).all():
-        return keys, last_forces, dofs
+        return keys, last_forces, dofs, True, same_nodes
     warm = np.zeros((c, d))
     if known and c:
         order = np.argsort(last_keys)
@@ -457,4 +452,4 @@ def _warm_start(
         for i in range(c):
             if ordered[at[i]] == keys[i]:
                 warm[i] = last_forces[order[at[i]]]
-    return keys, warm, dofs
+    return keys, warm, dofs, False, same_nodes

@@ -20,7 +20,10 @@ of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.co
   directions), is solved on it by iterative refinement while that costs less than
   factoring it again. The matrix is built in C order, and the factor's triangles are kept
   as two lower triangular C-order matrices, so the refinement's residuals and triangular
-  solves are contiguous, vectorized dot products.
+  solves are contiguous, vectorized dot products. The factor is numba's np.linalg.cholesky
+  (which raises when the matrix is not positive definite: LU then), or an LU with partial
+  pivoting of this module (`_lu_in_place`: numba has no public LU that returns its factor);
+  a singular matrix ends the Newton attempt.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -30,22 +33,20 @@ velocity scale.
 The problems are small (k up to a few hundred) and solved every step, so numpy code spends
 its time in per-call overhead (tens of calls per Newton step) and Python code in the PGS
 loop over contacts. The work is therefore done by numba kernels, loops over contacts
-compiled once and cached beside this file (`@numba.njit(cache=True)`; the first call of a
-fresh checkout compiles for several seconds): one Python-to-numba call per `solve`. The
-kernels call LAPACK directly through numba's own bindings of scipy's
-(numba.np.linalg._LAPACK, private to numba): dpotrf and dgetrf, whose info reports a
-matrix that is not positive definite (LU then) or singular (which ends the Newton attempt)
-without the finiteness checks, copies and exceptions of np.linalg.solve, and, when a node
-has several contacts, dgelsd (the least-squares solve of np.linalg.lstsq).
+compiled once and cached (`@numba.njit(cache=True)`; the first call with nothing cached
+compiles for a while): one Python-to-numba call per step (`solve_step`), which takes the
+step's contacts, the solver's options and what it keeps between steps as three named tuples
+(`ContactStep`, `SolveOptions`, `SolverState`). When a node has several contacts the Newton
+matrix may be singular and its step is numba's np.linalg.lstsq (least norm).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
-from numba.np.linalg import _LAPACK, F_INT_nptype
 
 #: Newton steps per attempt (the active-set start and each polish).
 NEWTON_STEPS = 8
@@ -57,8 +58,8 @@ HELD_COMPLIANCE = 1e-12
 #: whose matrix moves with the contact frames and, in 3D, the sliding directions) is solved
 #: on that factor by iterative refinement, with up to max(LAGGED_CORRECTIONS, m //
 #: LAGGED_UNKNOWNS_PER_CORRECTION) corrections for m unknowns (a correction, one triangular
-#: solve and one residual, costs about 4 m^2 flops; a new LU factor about 2 m^3 / 3: at m =
-#: 100, 2.7 us against 52 us measured, so a dozen corrections still cost less) ...
+#: solve and one residual, costs about 4 m^2 flops; a new LU factor about 2 m^3 / 3, so m / 6
+#: corrections cost as much) ...
 LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 8
 #: ... until the backward error |b - A x| / (|A| |x| + |b|) (max norms) is below this (a
 #: direct solve reaches about 1e-16); the matrix is factored anew when the errors' rate
@@ -66,15 +67,9 @@ LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 8
 #: there, or is not below LAGGED_RATE.
 LAGGED_BACKWARD_ERROR, LAGGED_RATE = 1e-13, 0.5
 
-# numba's bindings of LAPACK (scipy's), a overwritten by the factor (Fortran order, leading
-# dimension lda): info = dgetrf(kind, m, n, a, lda, ipiv) (LU, 1-based row swaps ipiv),
-# info = dpotrf(kind, uplo, n, a, lda) (Cholesky, in a's lower triangle), and
-# info = dgelsd(kind, m, n, nrhs, a, lda, b, ldb, s, rcond, rank), b overwritten by the solution.
-_dgetrf = _LAPACK().numba_xxgetrf(numba.types.float64)
-_dpotrf = _LAPACK().numba_xxpotrf(numba.types.float64)
-_dgelsd = _LAPACK().numba_ez_gelsd(numba.types.float64)
-_DOUBLE, _LOWER = ord("d"), ord("L")
-#: Kinds of factor a memo holds (`factor_memo`).
+#: Singular values below this fraction of the largest are dropped by the least-squares step.
+LEAST_SQUARES_RCOND = 1e-12
+#: Kinds of factor a memo holds (`FactorMemo.kind`).
 _NO_FACTOR, _CHOLESKY, _LU = 0, 1, 2
 #: A contact's status in a Newton step (`_status`); UNKNOWN asks for the augmented test.
 UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
@@ -237,30 +232,45 @@ def _local_delassus_columns(
                         out[s + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
 
 
-def local_memo(k: int) -> tuple[np.ndarray, ...]:
-    """Room for a contact set's frames and Delassus operator in them (up to k unknowns),
-    kept between solves (`_local_operator`): the number of contacts they are of (1,) (0:
-    none), their normals (k,), frames (k d) and operator (k, k), flat."""
-    return np.zeros(1, np.int64), np.zeros(k), np.zeros(3 * k), np.zeros(k * k)
+class LocalMemo(NamedTuple):
+    """A contact set's frames and Delassus operator in them, kept between solves
+    (`local_memo`, `_local_operator`; written in place, flat).
+
+    Attributes:
+        contacts: (1,) the number of contacts they are of (0: none).
+        normals: (k,) their normals.
+        frames: (k d) their frames.
+        operator: (k k) the operator in those frames.
+    """
+
+    contacts: np.ndarray
+    normals: np.ndarray
+    frames: np.ndarray
+    operator: np.ndarray
+
+
+def local_memo(k: int) -> LocalMemo:
+    """Room for the frames and local operator of up to k unknowns, holding none."""
+    return LocalMemo(np.zeros(1, np.int64), np.zeros(k), np.zeros(3 * k), np.zeros(k * k))
 
 
 @numba.njit(cache=True)
 def _local_operator(
-    W: np.ndarray, normal: np.ndarray, block_kept: bool, local
+    W: np.ndarray, normal: np.ndarray, block_kept: bool, local: LocalMemo
 ) -> tuple[np.ndarray, np.ndarray]:
     """The contacts' frames (c, d, d) of their normals (c, d) and W (k, k) in them
-    (`contact_frames`, `local_delassus`), made in the room of `local` (a `local_memo`) and
-    kept there. When W is the block they were made from (block_kept), only the contacts whose
-    normals changed (to the bit) are made anew, their rows and columns (a set at rest on a
-    plane: none; a finger pressing on it: its few), unless they are most."""
-    held, normals, frames_room, operator = local
+    (`contact_frames`, `local_delassus`), made in the room of `local` and kept there. When W
+    is the block they were made from (block_kept), only the contacts whose normals changed
+    (to the bit) are made anew, their rows and columns (a set at rest on a plane: none; a
+    finger pressing on it: its few), unless they are most."""
+    normals, operator = local.normals, local.operator
     c, d = normal.shape
     k = c * d
     if k * k > operator.size:  # no room: made afresh, not kept
-        held[0] = 0
+        local.contacts[0] = 0
         frames = contact_frames(normal)
         return frames, local_delassus(W, frames)
-    frames = frames_room[: k * d].reshape((c, d, d))
+    frames = local.frames[: k * d].reshape((c, d, d))
     Wl = operator[: k * k].reshape((k, k))
     changed, kept = np.empty(c, np.int64), np.empty(c, np.int64)
     n_changed = n_kept = 0
@@ -275,7 +285,7 @@ def _local_operator(
         else:
             changed[n_changed] = i
             n_changed += 1
-    if not (block_kept and held[0] == c) or 2 * n_changed > c:
+    if not (block_kept and local.contacts[0] == c) or 2 * n_changed > c:
         _frames_into(normal, frames)
         _local_delassus_into(W, frames, Wl, np.arange(c))
     elif n_changed:
@@ -284,7 +294,7 @@ def _local_operator(
             _frames_into(normal[moved : moved + 1], frames[moved : moved + 1])
         _local_delassus_into(W, frames, Wl, changed)
         _local_delassus_columns(W, frames, Wl, changed, kept[:n_kept])
-    held[0] = c
+    local.contacts[0] = c
     return frames, Wl
 
 
@@ -576,18 +586,39 @@ def _jacobian_row(
     return p[i, a] - radius * direction[t]
 
 
-def factor_memo(k: int) -> tuple[np.ndarray, ...]:
-    """Room for the Newton factor of up to k unknowns, kept between solves: meta (4,) (the
-    factor's size m, its kind: none, Cholesky or LU, and the counts of solves done on a kept
-    factor and of factorizations), the key of the contacts and statuses the factor was made
-    for (k,), the factor (k, k) in Fortran order (as LAPACK writes it), LU's row swaps (k,)
-    and the factor's two triangles as the solves read them (2, k k) (`_triangles`)."""
-    return (
-        np.array([0, _NO_FACTOR, 0, 0], np.int64),
-        np.zeros(k, np.int64),
-        np.zeros((k, k)).T,
-        np.zeros(k, F_INT_nptype),
-        np.zeros((2, k * k)),
+class FactorMemo(NamedTuple):
+    """The last Newton factor, kept between solves (`factor_memo`; its arrays are written in
+    place, the one-element ones hold a number).
+
+    Attributes:
+        size: (1,) the factor's unknowns m.
+        kind: (1,) _NO_FACTOR, _CHOLESKY or _LU.
+        refined: (1,) solves done on a kept factor (`_memo_solve`).
+        factored: (1,) factorizations done.
+        key: (k,) the contacts and statuses the factor was made for (its first m).
+        pivots: (k,) LU's row swaps: row i was swapped with row pivots[i], in order.
+        triangles: (2, k k) the factor's two triangles as the solves read them (`_triangles`).
+    """
+
+    size: np.ndarray
+    kind: np.ndarray
+    refined: np.ndarray
+    factored: np.ndarray
+    key: np.ndarray
+    pivots: np.ndarray
+    triangles: np.ndarray
+
+
+def factor_memo(k: int) -> FactorMemo:
+    """Room for the Newton factor of up to k unknowns, holding none."""
+    return FactorMemo(
+        size=np.zeros(1, np.int64),
+        kind=np.full(1, _NO_FACTOR, np.int64),
+        refined=np.zeros(1, np.int64),
+        factored=np.zeros(1, np.int64),
+        key=np.zeros(k, np.int64),
+        pivots=np.zeros(k, np.int64),
+        triangles=np.zeros((2, k * k)),
     )
 
 
@@ -621,17 +652,17 @@ def _forward(rows: np.ndarray, x: np.ndarray, unit: bool) -> None:
 
 
 @numba.njit(cache=True)
-def _factor_solve(memo, m: int, x: np.ndarray) -> None:
+def _factor_solve(memo: FactorMemo, m: int, x: np.ndarray) -> None:
     """x = F^{-1} x in place with the memo's factor F of size m (Cholesky: L L^T; LU: P L U
     with unit lower L): the row swaps, L y = x, then U x = y (or L^T x = y) as the forward
     substitution J U J (J x) = J y on the reversed upper triangle (`_triangles`). The sums
     are reassociated: results move at round-off, and a solve on a kept factor is checked by
     its backward error anyway (`_memo_solve`)."""
-    meta, _, _, pivots, triangles = memo
-    lu = meta[1] != _CHOLESKY
+    triangles = memo.triangles
+    lu = memo.kind[0] != _CHOLESKY
     if lu:
         for i in range(m):  # the row swaps, in order
-            j = pivots[i] - 1
+            j = memo.pivots[i]
             if j != i:
                 x[i], x[j] = x[j], x[i]
     _forward(triangles[0, : m * m].reshape((m, m)), x, lu)
@@ -681,36 +712,66 @@ def _backward_error(
     return worst / scale if scale > 0.0 else worst
 
 
+@numba.njit(cache=True, fastmath={"contract"})
+def _lu_in_place(a: np.ndarray, pivots: np.ndarray) -> bool:
+    """a (m, m, C order) overwritten by its LU factorization with partial pivoting, P a = L U
+    (L unit lower, below the diagonal; U on and above it), LAPACK dgetrf's factor: at each
+    column the first entry of largest magnitude on or below the diagonal is the pivot, row j
+    swapped with row pivots[j]. False if a pivot is zero (a singular; a then partly
+    factored). Row-oriented, so each elimination is a contiguous, vectorized row update."""
+    m = a.shape[0]
+    for j in range(m):
+        pivot, largest = j, abs(a[j, j])
+        for i in range(j + 1, m):
+            if abs(a[i, j]) > largest:
+                pivot, largest = i, abs(a[i, j])
+        pivots[j] = pivot
+        if largest == 0.0:
+            return False
+        if pivot != j:
+            for column in range(m):
+                a[j, column], a[pivot, column] = a[pivot, column], a[j, column]
+        inverse = 1.0 / a[j, j]
+        pivot_row = a[j]
+        for i in range(j + 1, m):
+            row = a[i]
+            multiplier = row[j] * inverse
+            row[j] = multiplier
+            for column in range(j + 1, m):
+                row[column] -= multiplier * pivot_row[column]
+    return True
+
+
 @numba.njit(cache=True)
-def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
-    """Factor A (m, m, C order; copied into the memo's Fortran-order factor for LAPACK) into
-    the memo, made for `key` (m,): Cholesky if `symmetric` and A is positive definite, else
-    LU; returns 0, or LAPACK's info > 0 for a singular A (the memo then holds no factor)."""
-    meta, keys, factor, pivots, triangles = memo
+def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo) -> bool:
+    """Factor A (m, m, C order) into the memo, made for `key` (m,): Cholesky if `symmetric`
+    and A is positive definite (np.linalg.cholesky raises if not), else LU
+    (`_lu_in_place`); False for a singular A (the memo then holds no factor)."""
     m = A.shape[0]
-    k = factor.shape[0]
-    info = 1
+    memo.kind[0] = _NO_FACTOR
+    factor = np.empty((0, 0))
     if symmetric:
-        factor[:m, :m] = A
-        info = _dpotrf(_DOUBLE, _LOWER, m, factor.ctypes, k)
-        meta[1] = _CHOLESKY
-    if info != 0:  # not symmetric, or not positive definite to round-off
-        factor[:m, :m] = A
-        info = _dgetrf(_DOUBLE, m, m, factor.ctypes, k, pivots.ctypes)
-        meta[1] = _LU
-    if info != 0:
-        meta[1] = _NO_FACTOR
-        return info
-    _triangles(factor, m, meta[1] == _CHOLESKY, triangles)
-    meta[0] = m
-    keys[:m] = key
-    return 0
+        try:
+            factor = np.linalg.cholesky(A)
+            memo.kind[0] = _CHOLESKY
+        except Exception:  # not positive definite to round-off: LU
+            pass
+    if memo.kind[0] == _NO_FACTOR:
+        factor = A.copy()
+        if not _lu_in_place(factor, memo.pivots):
+            return False
+        memo.kind[0] = _LU
+    _triangles(factor, m, memo.kind[0] == _CHOLESKY, memo.triangles)
+    memo.size[0] = m
+    memo.key[:m] = key
+    return True
 
 
 @numba.njit(cache=True)
-def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> int:
-    """b = A^{-1} b in place, A (m, m) in C order; returns 0, or info > 0 (b untouched)
-    if A is singular.
+def _memo_solve(
+    A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo
+) -> bool:
+    """b = A^{-1} b in place, A (m, m) in C order; False (b untouched) if A is singular.
 
     If the memo holds a factor made for the same key, A is solved on it by iterative
     refinement (`LAGGED_CORRECTIONS`, `LAGGED_BACKWARD_ERROR`): exact in one correction when
@@ -718,9 +779,8 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
     will not get there within the corrections that cost less than a factorization, A is
     factored into the memo (`_factor`) and solved directly.
     """
-    meta, keys = memo[0], memo[1]
     m = b.size
-    if meta[1] != _NO_FACTOR and meta[0] == m and (keys[:m] == key).all():
+    if memo.kind[0] != _NO_FACTOR and memo.size[0] == m and (memo.key[:m] == key).all():
         x = b.copy()
         _factor_solve(memo, m, x)
         r = np.empty(m)
@@ -743,13 +803,13 @@ def _memo_solve(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, 
                     break
         if error <= LAGGED_BACKWARD_ERROR:
             b[:] = x
-            meta[2] += 1
-            return 0
-    meta[3] += 1
-    info = _factor(A, symmetric, key, memo)
-    if info == 0:
-        _factor_solve(memo, m, b)
-    return info
+            memo.refined[0] += 1
+            return True
+    memo.factored[0] += 1
+    if not _factor(A, symmetric, key, memo):
+        return False
+    _factor_solve(memo, m, b)
+    return True
 
 
 @numba.njit(cache=True)
@@ -787,7 +847,7 @@ def _newton_step(
     redundant: bool,
     p: np.ndarray,
     y: np.ndarray,
-    memo,
+    memo: FactorMemo,
     given: np.ndarray,
 ) -> tuple[np.ndarray, bool]:
     """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
@@ -864,23 +924,31 @@ def _newton_step(
                 value -= known
             rhs[r] = value
     if redundant:  # a node in two contacts: A may be singular, take the least-norm step
-        singular_values, rank = np.empty(m), np.empty(1, F_INT_nptype)
-        F = np.asfortranarray(A)  # LAPACK's order
-        info = _dgelsd(
-            _DOUBLE, m, m, 1, F.ctypes, m, rhs.ctypes, m, singular_values.ctypes, 1e-12, rank.ctypes
-        )
+        solved = _least_squares(A, rhs)
     else:  # with no sliding row A is a principal block of the SPD Wl: Cholesky
         key = np.empty(m, np.int64)  # the contacts kept and which of them slide
         for q in range(n_on):
             for a in range(d):
                 key[q * d + a] = 2 * on[q] + slide[on[q]]
-        info = _memo_solve(A, rhs, not sliding, key, memo)
-    if info != 0:  # a singular matrix (dgesv) or an SVD that did not converge (dgelsd)
+        solved = _memo_solve(A, rhs, not sliding, key, memo)
+    if not solved:
         return new, False
     for q in range(n_on):  # rhs is now the step
         for a in range(d):
             new[on[q], a] = p[on[q], a] - rhs[q * d + a]
     return new, True
+
+
+@numba.njit(cache=True)
+def _least_squares(A: np.ndarray, b: np.ndarray) -> bool:
+    """b = the least-norm least-squares solution of A x = b, in place (np.linalg.lstsq,
+    singular values below LEAST_SQUARES_RCOND of the largest dropped); False (b untouched)
+    if the SVD did not converge or A or b is not finite."""
+    try:
+        b[:] = np.linalg.lstsq(A, b, LEAST_SQUARES_RCOND)[0]
+    except Exception:
+        return False
+    return True
 
 
 @numba.njit(cache=True)
@@ -890,7 +958,7 @@ def _planar_sliding_step(
     mu: np.ndarray,
     p: np.ndarray,
     y: np.ndarray,
-    memo,
+    memo: FactorMemo,
     on: np.ndarray,
     slide: np.ndarray,
     zt: np.ndarray,
@@ -942,7 +1010,7 @@ def _planar_sliding_step(
             A[r, jj] = source[column] + (fold[jj] * source[column + 1] if fold[jj] else 0.0)
         rhs[r] = value
     new = np.zeros((c, 2))
-    if _memo_solve(A, rhs, False, key[:m], memo) != 0:
+    if not _memo_solve(A, rhs, False, key[:m], memo):
         return new, False
     for r in range(m):  # rhs is now the step
         g = columns[r]
@@ -966,7 +1034,7 @@ def _newton(
     y: np.ndarray,
     residual: float,
     tol: float,
-    memo,
+    memo: FactorMemo,
     given: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
     """`newton` on the problem's arrays; the first step takes the `given` statuses when
@@ -1152,7 +1220,7 @@ def _solve(
     max_iterations: int,
     newton_every: int,
     newton_first: bool,
-    memo,
+    memo: FactorMemo,
     given: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """`solve` on the problem's arrays (the first Newton step on the `given` statuses when
@@ -1202,53 +1270,87 @@ def _has_repeats(values: np.ndarray) -> bool:
     return False
 
 
+class ContactStep(NamedTuple):
+    """One step's contacts in the body frame, as `solve_step` takes them.
+
+    Attributes:
+        W: (k, k) the Delassus operator in the body frame on `dofs`.
+        block_kept: whether W is the block the solver state's local memo was made from.
+        normal: (c, d) unit normals from the obstacles into the body.
+        w_free: (n,) the step's free mean velocity [m/s].
+        dofs: (k,) the contacts' DOFs (`contact_dofs`).
+        obstacle_velocity: (c, d) the obstacles' surface velocities [m/s].
+        gap: (c,) the gaps [m], removed within dt.
+        dt: the step [s].
+        friction: (c,) Coulomb's mu.
+        nodes: (c,) the contacts' nodes (several contacts on a node make Wl singular).
+        warm: (c, d) the warm start, forces on the body in the body frame [N].
+        newton_first: whether the solve starts with Newton (a warm start) or PGS.
+    """
+
+    W: np.ndarray
+    block_kept: bool
+    normal: np.ndarray
+    w_free: np.ndarray
+    dofs: np.ndarray
+    obstacle_velocity: np.ndarray
+    gap: np.ndarray
+    dt: float
+    friction: np.ndarray
+    nodes: np.ndarray
+    warm: np.ndarray
+    newton_first: bool
+
+
+class SolveOptions(NamedTuple):
+    """How `solve_step` solves (see `solve`): a penetration is removed at most at
+    max_push_out [m/s]; rtol, max_iterations (PGS sweeps) and newton_every as `solve`'s."""
+
+    max_push_out: float
+    rtol: float
+    max_iterations: int
+    newton_every: int
+
+
+class SolverState(NamedTuple):
+    """What `solve_step` keeps for the next solve of the same contacts, written in place.
+
+    Attributes:
+        factor: the last Newton factor, of room at least c d unknowns.
+        local: the frames and operator in them (reused when the block and normals stay).
+        statuses: (c,) each contact's status in the last solve of the same contacts (UNKNOWN
+            if not known), overwritten with their statuses at the solution.
+    """
+
+    factor: FactorMemo
+    local: LocalMemo
+    statuses: np.ndarray
+
+
 @numba.njit(cache=True)
 def solve_step(
-    W: np.ndarray,
-    normal: np.ndarray,
-    w_free: np.ndarray,
-    dofs: np.ndarray,
-    obstacle_velocity: np.ndarray,
-    gap: np.ndarray,
-    dt: float,
-    max_push_out: float,
-    mu: np.ndarray,
-    nodes: np.ndarray,
-    warm: np.ndarray,
-    rtol: float,
-    max_iterations: int,
-    newton_every: int,
-    newton_first: bool,
-    memo,
-    statuses: np.ndarray,
-    block_kept: bool,
-    local,
+    step: ContactStep, options: SolveOptions, state: SolverState
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """One step's contacts from body-frame data, in one compiled call.
 
-    W (k, k) is the Delassus operator in the body frame on `dofs` (k,) (`contact_dofs`),
-    normal (c, d) the unit normals, w_free (n,) the step's free mean velocity, obstacle_velocity
-    (c, d) the obstacles' surface velocities [m/s], gap (c,) the gaps [m] (removed within dt
-    [s], at most at max_push_out [m/s]), mu (c,) the friction, nodes (c,) the contacts' nodes
-    (several contacts on a node make Wl singular), warm (c, d) the warm start (body frame,
-    [N]), memo a `factor_memo` of at least c d unknowns (the Newton factor, kept for the
-    next solve of the same contacts) and statuses (c,) each contact's status in the last
-    solve of the same contacts (UNKNOWN if not known), overwritten with their statuses at the
-    solution. In the frames of the normals (`contact_frames`; with W in them kept in `local`,
-    a `local_memo`, for the next solve: reused if W is the same block, block_kept, with the
-    same normals), the contacts not on held DOFs (`_live`) are solved by `solve`, its first
-    Newton step on the statuses given; returns the forces on the body (c, d) in the body
-    frame (zero on held DOFs), the nodal force (n,), the PGS sweeps, the Newton steps and the
-    relative residual.
+    In the frames of the normals (`contact_frames`; with W in them kept in the state's local
+    memo for the next solve: reused if W is the same block, step.block_kept, with the same
+    normals), the contacts not on held DOFs (`_live`) are solved by `solve`, its first
+    Newton step on the statuses the state holds. Returns the forces on the body (c, d) in
+    the body frame (zero on held DOFs) [N], the nodal force (n,) [N], the PGS sweeps, the
+    Newton steps and the residual relative to the velocity scale (a plain tuple: returning
+    a named one costs the call a few microseconds).
     """
+    W, normal, w_free, dofs, dt = step.W, step.normal, step.w_free, step.dofs, step.dt
+    mu, nodes, warm, statuses = step.friction, step.nodes, step.warm, state.statuses
     c, d = normal.shape
     relative = np.empty((c, d))
     rate = np.empty(c)
     for i in range(c):
         for a in range(d):
-            relative[i, a] = w_free[dofs[i * d + a]] - obstacle_velocity[i, a]
-        rate[i] = max(gap[i] / dt, -max_push_out)
-    frames, Wl = _local_operator(W, normal, block_kept, local)
+            relative[i, a] = w_free[dofs[i * d + a]] - step.obstacle_velocity[i, a]
+        rate[i] = max(step.gap[i] / dt, -options.max_push_out)
+    frames, Wl = _local_operator(W, normal, step.block_kept, state.local)
     y0 = _in_frames(frames, relative)
     live = _live(Wl, d)
     forces = np.zeros((c, d))
@@ -1277,11 +1379,11 @@ def solve_step(
         floor,
         _has_repeats(nodes),
         start,
-        rtol,
-        max_iterations,
-        newton_every,
-        newton_first,
-        memo,
+        options.rtol,
+        options.max_iterations,
+        options.newton_every,
+        step.newton_first,
+        state.factor,
         given,
     )
     for q in range(live.size):

@@ -35,6 +35,7 @@ theta point; the same code serves both.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -349,8 +350,9 @@ class StepContext(NamedTuple):
             each of those DOFs (forces act at the theta point of the step).
         delassus: `delassus(dofs)` -> (k, k), the rows of `response(dofs)` at those DOFs
             (what a contact solver needs, without gathering full columns).
-        factorization: the same object while dt and the constraint set stay (the responses
-            come from one factorization): a solver of the same contacts may keep its block.
+        factorization: the number of what the responses come from (a factorization, with
+            the correction of a plan if any; `_Plan.serial`), the same while dt and the
+            constraint set stay: a solver of the same contacts may keep its block.
     """
 
     t0: float
@@ -360,7 +362,7 @@ class StepContext(NamedTuple):
     w_free: np.ndarray
     response: Callable[[np.ndarray], np.ndarray]
     delassus: Callable[[np.ndarray], np.ndarray]
-    factorization: object
+    factorization: int
 
 
 #: A contact solver returns the contact forces on the body [N], shape (n_dofs,).
@@ -371,13 +373,29 @@ class _Plan(NamedTuple):
     """How a step solves its constraint set (`key`): on a factorization of the set itself
     (`correction` None), or on one of a subset of it with the rest held by a correction.
     base and held: positions in the active set's DOFs of the DOFs the factorization
-    eliminates and of those the correction holds."""
+    eliminates and of those the correction holds; serial: the plan's number, unique in the
+    process (`_new_plan`)."""
 
     key: tuple
     factored: _Factored
     correction: Correction | None
     base: np.ndarray
     held: np.ndarray
+    serial: int
+
+
+_PLAN_SERIALS = itertools.count()
+
+
+def _new_plan(
+    key: tuple,
+    factored: _Factored,
+    correction: Correction | None,
+    base: np.ndarray,
+    held: np.ndarray,
+) -> _Plan:
+    """A plan with the next number."""
+    return _Plan(key, factored, correction, base, held, next(_PLAN_SERIALS))
 
 
 class Implicit:
@@ -407,14 +425,14 @@ class Implicit:
             return self._plan
         kept = self._kept.get(key)  # e.g. the set before a grasp, after its release
         if kept is not None:
-            plan = _Plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
+            plan = _new_plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
         else:
             plan = self._corrected.get(key)
             if plan is None and self.corrections:
                 plan = self._correction(problem, dt, active, key)
             if plan is None:
                 kept = self._factorize(problem, dt, active, key)
-                plan = _Plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
+                plan = _new_plan(key, kept, None, np.arange(active.dofs.size), _NO_POSITIONS)
         used = plan.factored
         self._kept.pop(used.key, None)
         self._kept[used.key] = used  # the most recently used last
@@ -448,7 +466,7 @@ class Implicit:
             active.dofs[held], lambda dofs: factored.response_rows(dofs, hth)
         )
         base = _positions(active, set(factored.key[1]))
-        plan = _Plan(key, factored, correction, base, held)
+        plan = _new_plan(key, factored, correction, base, held)
         self._corrected[key] = plan
         return plan
 
@@ -620,7 +638,7 @@ class Implicit:
                 w_free,
                 lambda dofs: fac.response(dofs, hth),
                 lambda dofs: fac.delassus(dofs, hth),
-                fac,
+                plan.serial,
             )
         return StepContext(
             state.t,
@@ -630,7 +648,7 @@ class Implicit:
             w_free,
             lambda dofs: correction.response(fac.response(dofs, hth), dofs),
             lambda dofs: correction.delassus(fac.delassus(dofs, hth), dofs),
-            correction,
+            plan.serial,
         )
 
     def _energy(
