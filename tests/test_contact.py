@@ -659,3 +659,52 @@ def test_contact_set_validation_and_candidates() -> None:
         ContactSet(**{**good, "friction": [-0.1, 0.1]})
     with pytest.raises(ContactError, match="orthonormal"):
         StaticObstacle(kind="plane", rotation=2 * np.eye(3))
+
+
+def test_solver_asks_for_the_delassus_block_only_when_nodes_or_factorization_change() -> None:
+    """A ContactSolver keeps its Delassus block while the contacts' nodes (in order) and
+    StepContext.factorization stay, other obstacles at the same nodes included, and asks the
+    step again when either changes; each step's forces are those of a fresh solver (a cold
+    PGS solve on a block asked for anew)."""
+    rng = np.random.default_rng(12)
+    dim, n_dofs = 2, 16
+    B = rng.standard_normal((n_dofs, n_dofs))
+    R = 1e-3 * (B @ B.T + n_dofs * np.eye(n_dofs))  # a response: symmetric positive definite
+    asked: list[int] = []
+
+    def context(factorization: int) -> StepContext:
+        def delassus(dofs: np.ndarray) -> np.ndarray:
+            asked.append(factorization)
+            return R[np.ix_(dofs, dofs)]
+
+        w_free = -rng.uniform(0.5, 1.0, n_dofs)  # towards the plane
+        return StepContext(
+            0.0, 1e-3, 1.0, None, w_free, lambda dofs: R[:, dofs], delassus, factorization
+        )
+
+    def contacts(nodes: list[int], obstacle: int) -> ContactSet:
+        c = len(nodes)
+        return ContactSet(
+            nodes=nodes,
+            normal=np.tile([0.0, 1.0], (c, 1)),
+            gap=np.full(c, -1e-4),
+            obstacle_velocity=np.zeros((c, dim)),
+            friction=np.full(c, 0.4),
+            obstacle=np.full(c, obstacle),
+        )
+
+    solver = ContactSolver(rtol=1e-12)
+    for factorization, nodes, obstacle, asks in (
+        (1, [0, 2, 5], 0, True),
+        (1, [0, 2, 5], 0, False),
+        (1, [0, 2, 5], 3, False),
+        (2, [0, 2, 5], 3, True),
+        (2, [0, 5, 6], 3, True),
+    ):
+        step, these = context(factorization), contacts(nodes, obstacle)
+        asked.clear()
+        forces = solver.solve(step, these, dim).forces
+        assert asked == ([factorization] if asks else [])
+        expected = ContactSolver(rtol=1e-12).solve(step, these, dim).forces
+        assert forces[:, 1].max() > 0.0  # the contacts press
+        np.testing.assert_allclose(forces, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
