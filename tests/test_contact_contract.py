@@ -9,12 +9,15 @@ the cube's uniaxial compression m g L / (E A) (linear elasticity, closed form).
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
 
 import softmj.coupling.cosim as cosim_module
-from softmj import Body, Elastic, KelvinVoigt, Simulation, box
+from softmj import Body, Elastic, KelvinVoigt, Simulation, box, cli
 from softmj.core.contact import ContactResult, ContactSet, ContactSolver
 from softmj.core.contact_contract import pinched_nodes, solve_within_tolerance
 from softmj.core.obstacles import ObstacleContact, StaticObstacle
@@ -23,6 +26,7 @@ from softmj.errors import ContactSolveError
 
 G = 9.81
 SIZE = 0.03  # cube edge [m]
+SCENES = Path(__file__).resolve().parents[1] / "examples" / "scenes"
 RTOL = 1e-6  # the examples' contact tolerance
 MASS = 20.0  # the heavy box [kg]
 
@@ -222,3 +226,19 @@ def test_pinched_nodes_are_those_two_closing_surfaces_squeeze() -> None:
         obstacle=[0, 1, 0, 1, 0, 1],
     )
     np.testing.assert_array_equal(pinched_nodes(contacts, 1e-3), [0])
+
+
+def test_a_run_whose_contact_solve_misses_ends_failed_with_the_reason(tmp_path) -> None:
+    """push_2d.toml with rtol 1e-17 (below round-off, as above): `softmj run` exits 1 with a
+    summary whose status is "failed" and whose reason is the ContactSolveError."""
+    scene = tmp_path / "push.toml"
+    text = (SCENES / "push_2d.toml").read_text()
+    assert text.count("rtol = 1e-6") == 1
+    scene.write_text(text.replace("rtol = 1e-6", "rtol = 1e-17"))
+    out = tmp_path / "push.json"
+    argv = ["run", str(scene), "--rrd", str(tmp_path / "push.rrd"), "--json", str(out), "--quiet"]
+    assert cli.main(argv) == cli.EXIT_FAILED
+    summary = json.loads(out.read_text())
+    assert summary["status"] == "failed"
+    assert summary["reason"].startswith("ContactSolveError: contact solve of body 'block'")
+    assert "nothing was sent to MuJoCo" in summary["reason"]
