@@ -321,7 +321,7 @@ def report(result: dict) -> str:
         f"(x bare), best of {result['rounds']} interleaved rounds, OPENBLAS_NUM_THREADS "
         f"{result['openblas_threads']}",
         f"  {'cube':<6}{'scenario':<9}{'dofs':>7}{'contacts':>9}{'bare':>8}"
-        + "".join(f"{name:>16}" for name in COLUMNS),
+        + "".join(f"{name:>17}" for name in COLUMNS),
     ]
     for row in result["rows"]:
         cube_name = f"{row['size']}^3"
@@ -330,7 +330,7 @@ def report(result: dict) -> str:
         lines.append(
             f"  {cube_name:<6}{row['scenario']:<9}{row['n_dofs']:>7}"
             f"{row['contacts']:>9}{row['bare_ms']:>8.2f}"
-            + "".join(f"{_cell(row['classes'].get(name)):>16}" for name in COLUMNS)
+            + "".join(f"{_cell(row['classes'].get(name)):>17}" for name in COLUMNS)
             + (f"  ({', '.join(notes)})" if notes else "")
         )
     lines.append("  steps held/changing/first; factorizations at grip_start/grip_end/constraint:")
