@@ -91,7 +91,8 @@ def test_nodes_resting_in_contact_are_held_without_a_new_factorization() -> None
     """A free box settles on a frictional plane; then its whole bottom (36 nodes, 108 DOFs,
     far past the row budget for new rows) is clamped. Every bottom DOF already has its row
     (the contact solve asked for it), so the clamp is a correction: one factorization in
-    all, and the same states as factoring the clamped set, to round-off."""
+    all, the same states as factoring the clamped set, to round-off, and, as there, no
+    contact force once every contact is on a held DOF."""
 
     def run(corrections: bool) -> tuple[Simulation, list]:
         sim = Simulation(
@@ -99,15 +100,22 @@ def test_nodes_resting_in_contact_are_held_without_a_new_factorization() -> None
         )
         sim.fix("clamp", BOTTOM, start=0.03)
         contact = ObstacleContact(BODY, [StaticObstacle(kind="plane", friction=1.0)], 1e-3)
-        states = []
+        states, contact_forces = [], []
         for _ in range(40):
             sim.state, _ = sim.integrator.step(sim.problem, sim.state, sim.dt, contact=contact)
             states.append(sim.state)
-        return sim, states
+            contact_forces.append(np.abs(contact.last.force).max())
+        return sim, states, contact_forces
 
     assert 3 * BOTTOM.size > row_budget(BODY.n_dofs, 3)
-    corrected_sim, corrected = run(True)
-    factored_sim, factored = run(False)
+    corrected_sim, corrected, corrected_contact = run(True)
+    factored_sim, factored, factored_contact = run(False)
+    # the plane carries the box until the clamp; then the clamp does, and contacts on held
+    # DOFs get no force (eliminated, their compliance is exactly zero; corrected too)
+    weight = BODY.total_mass() * G
+    assert min(corrected_contact[20:30]) > 0.01 * weight / BOTTOM.size
+    assert max(factored_contact[30:]) == 0.0
+    assert max(corrected_contact[30:]) == 0.0
     assert corrected_sim.integrator.factorizations == 1
     assert factored_sim.integrator.factorizations == 2
     assert largest_gap(corrected, factored, "u") < ROUND_OFF

@@ -86,17 +86,27 @@ class Correction:
         return -self.solve(self.held_rows[:, loaded] @ force[loaded])
 
     def response(self, base: np.ndarray, dofs: np.ndarray) -> np.ndarray:
-        """R'[:, dofs] (n_dofs, k) from the base response R[:, dofs] (`base`)."""
-        return base - self.held_rows.T @ self.solve(self.held_rows[:, dofs])
+        """R'[:, dofs] (n_dofs, k) from the base response R[:, dofs] (`base`). Its rows and
+        columns of held DOFs are exactly zero, as they are when the DOFs are eliminated
+        (computed, they would be round-off, which a contact solver cannot tell from a
+        compliance when every contact is on held DOFs)."""
+        response = base - self.held_rows.T @ self.solve(self.held_rows[:, dofs])
+        response[self.dofs] = 0.0
+        response[:, np.isin(dofs, self.dofs)] = 0.0
+        return response
 
     def delassus(self, base: np.ndarray, dofs: np.ndarray) -> np.ndarray:
-        """R'[dofs, dofs] (k, k) from the base block R[dofs, dofs] (`base`), read-only; kept
-        for the next call with the same DOFs (a persistent contact set)."""
+        """R'[dofs, dofs] (k, k) from the base block R[dofs, dofs] (`base`), read-only, with
+        the rows and columns of held DOFs exactly zero (see `response`); kept for the next
+        call with the same DOFs (a persistent contact set)."""
         dofs = np.asarray(dofs, np.int64)
         if np.array_equal(self._block_dofs, dofs):
             return self._block
         coupling = self.held_rows[:, dofs]
         block = base - coupling.T @ self.solve(coupling)
+        held = np.isin(dofs, self.dofs)
+        block[held] = 0.0
+        block[:, held] = 0.0
         block.setflags(write=False)
         self._block_dofs, self._block = dofs.copy(), block
         return block
