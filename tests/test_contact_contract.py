@@ -29,6 +29,7 @@ SIZE = 0.03  # cube edge [m]
 SCENES = Path(__file__).resolve().parents[1] / "examples" / "scenes"
 RTOL = 1e-6  # the examples' contact tolerance
 MASS = 20.0  # the heavy box [kg]
+NU = 0.45  # the cubes' Poisson ratio
 
 
 def cube(material) -> Body:
@@ -96,10 +97,12 @@ def assert_all_converged(results: list[ContactResult]) -> None:
 def test_heavy_box_rests_on_a_stiff_cube_with_its_weight(returned) -> None:
     """E = 1 MPa, nearly critically damped (eta = 5e4 Pa s: c = eta A / L against
     2 sqrt(k m), k = E A / L): after 0.3 s the box rests on the cube, pressed by its weight
-    (2%, what its remaining acceleration allows), compressing it by at most 1.5 times the
-    free-sliding uniaxial estimate m g L / (E A) = 6.5 mm (friction on the faces stiffens it)."""
+    (1%, what its remaining acceleration allows; measured 0.1%), its compression between the
+    closed forms of a laterally confined cube, m g L / (M A) with the oedometric modulus
+    M = E (1 - nu) / ((1 + nu) (1 - 2 nu)) (1.7 mm), and of a free-sliding one, m g L / (E A)
+    (6.5 mm; friction on its end faces stiffens it; measured 4.5 mm)."""
     E = 1e6
-    cosim = coupled(heavy_box_model(), KelvinVoigt(E, 5e4, 0.45), ["table", "box"])
+    cosim = coupled(heavy_box_model(), KelvinVoigt(E, 5e4, NU), ["table", "box"])
     box_id = cosim.mujoco.id("body", "box")
     heights, forces = [], []
     for _ in range(300):
@@ -108,11 +111,12 @@ def test_heavy_box_rests_on_a_stiff_cube_with_its_weight(returned) -> None:
         forces.append(cosim.contact_force("box"))
     assert_all_converged(returned)
     top = SIZE + 0.01  # the box centre on an uncompressed cube [m]
-    uniaxial = MASS * G * SIZE / (E * SIZE**2)
+    free = MASS * G * SIZE / (E * SIZE**2)
+    confined = free * (1 + NU) * (1 - 2 * NU) / (1 - NU)
     assert max(heights) <= SIZE + 0.0105 + 1e-9  # never thrown up
-    settled = np.array(heights[-50:])
-    assert np.all(top - settled > 0.0) and np.all(top - settled < 1.5 * uniaxial)
-    np.testing.assert_allclose(forces[-50:], MASS * G, rtol=0.02)
+    compression = top - np.array(heights[-50:])
+    assert np.all(compression > confined) and np.all(compression < free)
+    np.testing.assert_allclose(forces[-50:], MASS * G, rtol=0.01)
 
 
 def test_heavy_box_crushing_a_soft_cube_stops_with_the_named_error(returned) -> None:
@@ -121,7 +125,7 @@ def test_heavy_box_crushing_a_soft_cube_stops_with_the_named_error(returned) -> 
     force can satisfy the step. The run stops there, naming the body, step and residual; the
     box was never thrown up (the unconverged forces, 18-108 kN before the contract, never
     reached MuJoCo)."""
-    cosim = coupled(heavy_box_model(), Elastic(7e4, 0.45), ["table", "box"])
+    cosim = coupled(heavy_box_model(), Elastic(7e4, NU), ["table", "box"])
     box_id = cosim.mujoco.id("body", "box")
     heights = []
     with pytest.raises(ContactSolveError) as failure:
@@ -136,15 +140,16 @@ def test_heavy_box_crushing_a_soft_cube_stops_with_the_named_error(returned) -> 
 
 
 def test_cube_crushed_between_closing_pads_stops_with_the_named_error(returned) -> None:
-    """Two pads larger than the cube's faces close on it at 50 mm/s each until they would
-    meet: the steps converge while the cube gives way, and once its nodes are pinched between
-    the pads the run stops with ContactSolveError."""
+    """Two pads larger than the cube's faces close on it at 50 mm/s each until their faces
+    meet (t = 0.31 s): the steps converge while the cube gives way (linear elements squeeze
+    to any thickness under a finite force; measured: until the faces meet), and once its nodes
+    are pinched between the pads the run stops with ContactSolveError."""
     half = (0.005, 0.025, 0.025)
     start = SIZE / 2 + half[0] + 5e-4
     model = pads_model(
         [("left", (-start, 0, SIZE / 2), half), ("right", (start, 0, SIZE / 2), half)]
     )
-    cosim = coupled(model, Elastic(7e4, 0.45), ["table", "left", "right"])
+    cosim = coupled(model, Elastic(7e4, NU), ["table", "left", "right"])
     speed = 0.05
     with pytest.raises(ContactSolveError, match="pinched"):
         for _ in range(int((start - half[0]) / speed / cosim.dt)):
@@ -163,7 +168,7 @@ def test_pad_sliding_over_the_top_face_converges_every_step(returned) -> None:
     half = (0.005, 0.02, 0.005)
     z0, speed = SIZE + half[2], 0.25
     model = pads_model([("pad", (-0.01, 0, z0), half)])
-    cosim = coupled(model, Elastic(7e4, 0.45), ["table", "pad"])
+    cosim = coupled(model, Elastic(7e4, NU), ["table", "pad"])
     soft = cosim.soft("cube")
     slot = [g.name for g in soft.geoms].index("pad")
     pressed = []
