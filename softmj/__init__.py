@@ -33,6 +33,7 @@ from softmj.core.simulation import Records, Simulation
 from softmj.errors import (
     ConstraintError,
     ContactError,
+    ContactSolveError,
     CouplingError,
     DivergenceError,
     MaterialError,
@@ -59,6 +60,7 @@ __all__ = [
     "Constraint",
     "ConstraintError",
     "ContactError",
+    "ContactSolveError",
     "CouplingError",
     "Dashpot",
     "DivergenceError",
