@@ -6,8 +6,9 @@ One coupling step of length dt, from t_n:
    body holding a grasp;
 2. per soft body: contact candidates between its boundary nodes and those geoms (in the geom
    frame, exact signed distances), then one implicit FE step whose contact callback solves
-   non-penetration and Coulomb friction against the geoms' surface velocities; grasps are
-   moving constraints of the step (rows of A);
+   non-penetration and Coulomb friction against the geoms' surface velocities, held to its
+   tolerance (softmj.core.contact_contract: ContactSolveError, before anything is sent to
+   MuJoCo, if it misses); grasps are moving constraints of the step (rows of A);
 3. the exact opposite of every contact force and grasp multiplier goes to the MuJoCo body it
    came from, as a wrench about the body's centre of mass (xfrc_applied, rewritten each step):
    xfrc[b] = sum_i [-f_i, (p_i - xipos_b) x -f_i], f_i the world force on the soft node at p_i;
@@ -58,7 +59,8 @@ class CoSimulation:
         integrator: "implicit" (backward Euler), "trapezoid" or an `Implicit` instance.
         keyframe: keyframe to start from; "home" is used if the model has one, None resets.
         contact_options: keyword arguments of each body's softmj.core.contact.ContactSolver
-            (rtol, max_iterations, max_push_out_speed).
+            (rtol, max_iterations, max_push_out_speed); a step whose contact solve misses
+            rtol, also after its cold retry, raises ContactSolveError.
         grasp_margin: distance [m] within which a node counts as touching a pad at a grasp.
         record: keep a StepRecord per step in `self.records`; record_state: with u.
     """
