@@ -397,10 +397,12 @@ def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> N
     assert memo.kind[0] == delassus._NO_FACTOR
 
 
-@pytest.mark.parametrize("m", [1, 5, 33])
+@pytest.mark.parametrize("m", [1, 5, 33, 150])
 def test_lu_is_lapack_dgetrf_factor_and_row_swaps(m: int) -> None:
     """`_lu_in_place` gives scipy.linalg.lu_factor's (LAPACK dgetrf's) factor to round-off
-    and the same row swaps, on a matrix whose pivoting swaps rows."""
+    and the same row swaps, on a matrix whose pivoting swaps rows; m = 150 spans three
+    panels of the blocked factorization (LU_PANEL = 64), with swaps across them."""
+    assert delassus.LU_PANEL < 150 <= 3 * delassus.LU_PANEL
     rng = np.random.default_rng(70 + m)
     A = rng.standard_normal((m, m))
     expected, expected_pivots = scipy.linalg.lu_factor(A)

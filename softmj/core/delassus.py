@@ -22,8 +22,9 @@ of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.co
   as two lower triangular C-order matrices, so the refinement's residuals and triangular
   solves are contiguous, vectorized dot products. The factor is numba's np.linalg.cholesky
   (which raises when the matrix is not positive definite: LU then), or an LU with partial
-  pivoting of this module (`_lu_in_place`: numba has no public LU that returns its factor);
-  a singular matrix ends the Newton attempt.
+  pivoting of this module (`_lu_in_place`, blocked as LAPACK's, its flops in one matrix
+  product per panel: numba has no public LU that returns its factor); a singular matrix
+  ends the Newton attempt.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -712,33 +713,54 @@ def _backward_error(
     return worst / scale if scale > 0.0 else worst
 
 
+#: Columns per panel of the blocked LU (`_lu_in_place`).
+LU_PANEL = 64
+
+
 @numba.njit(cache=True, fastmath={"contract"})
 def _lu_in_place(a: np.ndarray, pivots: np.ndarray) -> bool:
     """a (m, m, C order) overwritten by its LU factorization with partial pivoting, P a = L U
     (L unit lower, below the diagonal; U on and above it), LAPACK dgetrf's factor: at each
     column the first entry of largest magnitude on or below the diagonal is the pivot, row j
     swapped with row pivots[j]. False if a pivot is zero (a singular; a then partly
-    factored). Row-oriented, so each elimination is a contiguous, vectorized row update."""
+    factored).
+
+    Blocked as dgetrf is (numba has no public LU that returns its factor): each panel of
+    LU_PANEL columns is factored by rows, its rows of U solved, and the trailing matrix
+    updated by one matrix product (BLAS through np.dot), which does most of the flops."""
     m = a.shape[0]
-    for j in range(m):
-        pivot, largest = j, abs(a[j, j])
-        for i in range(j + 1, m):
-            if abs(a[i, j]) > largest:
-                pivot, largest = i, abs(a[i, j])
-        pivots[j] = pivot
-        if largest == 0.0:
-            return False
-        if pivot != j:
-            for column in range(m):
-                a[j, column], a[pivot, column] = a[pivot, column], a[j, column]
-        inverse = 1.0 / a[j, j]
-        pivot_row = a[j]
-        for i in range(j + 1, m):
-            row = a[i]
-            multiplier = row[j] * inverse
-            row[j] = multiplier
-            for column in range(j + 1, m):
-                row[column] -= multiplier * pivot_row[column]
+    for first in range(0, m, LU_PANEL):
+        last = min(first + LU_PANEL, m)
+        for j in range(first, last):
+            pivot, largest = j, abs(a[j, j])
+            for i in range(j + 1, m):
+                if abs(a[i, j]) > largest:
+                    pivot, largest = i, abs(a[i, j])
+            pivots[j] = pivot
+            if largest == 0.0:
+                return False
+            if pivot != j:
+                for column in range(m):
+                    a[j, column], a[pivot, column] = a[pivot, column], a[j, column]
+            inverse = 1.0 / a[j, j]
+            pivot_row = a[j]
+            for i in range(j + 1, m):
+                row = a[i]
+                multiplier = row[j] * inverse
+                row[j] = multiplier
+                for column in range(j + 1, last):
+                    row[column] -= multiplier * pivot_row[column]
+        if last == m:
+            break
+        for j in range(first, last):  # the panel's rows of U: L11 U12 = A12
+            pivot_row = a[j]
+            for i in range(j + 1, last):
+                row, multiplier = a[i], a[i, j]
+                for column in range(last, m):
+                    row[column] -= multiplier * pivot_row[column]
+        lower = np.ascontiguousarray(a[last:, first:last])
+        upper = np.ascontiguousarray(a[first:last, last:])
+        a[last:, last:] -= np.dot(lower, upper)
     return True
 
 
