@@ -399,16 +399,18 @@ def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> N
 
 @pytest.mark.parametrize("m", [1, 5, 33, 150])
 def test_lu_is_lapack_dgetrf_factor_and_row_swaps(m: int) -> None:
-    """`_lu_in_place` gives scipy.linalg.lu_factor's (LAPACK dgetrf's) factor to round-off
-    and the same row swaps, on a matrix whose pivoting swaps rows; m = 150 spans three
-    panels of the blocked factorization (LU_PANEL = 64), with swaps across them."""
-    assert delassus.LU_PANEL < 150 <= 3 * delassus.LU_PANEL
+    """`_lu` gives scipy.linalg.lu_factor's (LAPACK dgetrf's) factor to round-off and the
+    same row swaps, on a matrix whose pivoting swaps rows, from a C-order matrix; a
+    singular matrix is reported."""
     rng = np.random.default_rng(70 + m)
     A = rng.standard_normal((m, m))
     expected, expected_pivots = scipy.linalg.lu_factor(A)
-    factor, pivots = A.copy(), np.empty(m, np.int64)
-    assert delassus._lu_in_place(factor, pivots)
+    pivots = np.empty(m, np.int64)
+    factor, regular = delassus._lu(A, pivots, delassus.DGETRF)
+    assert regular
     np.testing.assert_array_equal(pivots, expected_pivots)
     np.testing.assert_allclose(factor, expected, rtol=1e-12, atol=1e-13)
+    A[:, 0] = 0.0
+    assert not delassus._lu(A, pivots, delassus.DGETRF)[1]
     if m > 1:
         assert (pivots != np.arange(m)).any()

@@ -418,8 +418,17 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 # What a reset solver holds: empty and read-only (a solve replaces them before writing).
 _NO_INTS, _NO_FORCES = _read_only(np.zeros(0, np.int64)), _read_only(np.zeros((0, 0)))
 _NO_LOCAL = local_memo(0)  # no room: each solve makes its operator afresh
+_NO_MEMO = factor_memo(0)
 _NO_STATE = SolverState(
-    FactorMemo(*(_read_only(array) for array in factor_memo(0))), _NO_LOCAL, _NO_INTS
+    _NO_MEMO._replace(
+        **{
+            name: _read_only(getattr(_NO_MEMO, name))
+            for name in _NO_MEMO._fields
+            if isinstance(getattr(_NO_MEMO, name), np.ndarray)
+        }
+    ),
+    _NO_LOCAL,
+    _NO_INTS,
 )
 #: No factorization has this number (`StepContext.factorization`).
 _NO_FACTORIZATION = -1

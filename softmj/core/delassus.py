@@ -21,10 +21,9 @@ of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.co
   factoring it again. The matrix is built in C order, and the factor's triangles are kept
   as two lower triangular C-order matrices, so the refinement's residuals and triangular
   solves are contiguous, vectorized dot products. The factor is numba's np.linalg.cholesky
-  (which raises when the matrix is not positive definite: LU then), or an LU with partial
-  pivoting of this module (`_lu_in_place`, blocked as LAPACK's, its flops in one matrix
-  product per panel: numba has no public LU that returns its factor); a singular matrix
-  ends the Newton attempt.
+  (which raises when the matrix is not positive definite: LU then), or LAPACK's dgetrf
+  through scipy's public Cython LAPACK (`DGETRF`: numba has no public LU that returns its
+  factor); a singular matrix ends the Newton attempt.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -43,11 +42,13 @@ matrix may be singular and its step is numba's np.linalg.lstsq (least norm).
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import NamedTuple
 
 import numba
 import numpy as np
+from numba.extending import get_cython_function_address
 
 #: Newton steps per attempt (the active-set start and each polish).
 NEWTON_STEPS = 8
@@ -599,6 +600,7 @@ class FactorMemo(NamedTuple):
         key: (k,) the contacts and statuses the factor was made for (its first m).
         pivots: (k,) LU's row swaps: row i was swapped with row pivots[i], in order.
         triangles: (2, k k) the factor's two triangles as the solves read them (`_triangles`).
+        getrf: LAPACK's dgetrf (`DGETRF`), which kernels call for the LU.
     """
 
     size: np.ndarray
@@ -608,6 +610,16 @@ class FactorMemo(NamedTuple):
     key: np.ndarray
     pivots: np.ndarray
     triangles: np.ndarray
+    getrf: object
+
+
+#: LAPACK's LU, dgetrf(m, n, a, lda, ipiv, info) (every argument a pointer; Fortran order,
+#: 32-bit integers, 1-based row swaps), from scipy's public Cython LAPACK: numba's own
+#: np.linalg has no LU that returns its factor. Kernels take it as an argument (in the
+#: memo): a function pointer in a global would keep numba from caching them.
+DGETRF = ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 6)(
+    get_cython_function_address("scipy.linalg.cython_lapack", "dgetrf")
+)
 
 
 def factor_memo(k: int) -> FactorMemo:
@@ -620,6 +632,7 @@ def factor_memo(k: int) -> FactorMemo:
         key=np.zeros(k, np.int64),
         pivots=np.zeros(k, np.int64),
         triangles=np.zeros((2, k * k)),
+        getrf=DGETRF,
     )
 
 
@@ -713,62 +726,34 @@ def _backward_error(
     return worst / scale if scale > 0.0 else worst
 
 
-#: Columns per panel of the blocked LU (`_lu_in_place`).
-LU_PANEL = 64
-
-
-@numba.njit(cache=True, fastmath={"contract"})
-def _lu_in_place(a: np.ndarray, pivots: np.ndarray) -> bool:
-    """a (m, m, C order) overwritten by its LU factorization with partial pivoting, P a = L U
-    (L unit lower, below the diagonal; U on and above it), LAPACK dgetrf's factor: at each
-    column the first entry of largest magnitude on or below the diagonal is the pivot, row j
-    swapped with row pivots[j]. False if a pivot is zero (a singular; a then partly
-    factored).
-
-    Blocked as dgetrf is (numba has no public LU that returns its factor): each panel of
-    LU_PANEL columns is factored by rows, its rows of U solved, and the trailing matrix
-    updated by one matrix product (BLAS through np.dot), which does most of the flops."""
-    m = a.shape[0]
-    for first in range(0, m, LU_PANEL):
-        last = min(first + LU_PANEL, m)
-        for j in range(first, last):
-            pivot, largest = j, abs(a[j, j])
-            for i in range(j + 1, m):
-                if abs(a[i, j]) > largest:
-                    pivot, largest = i, abs(a[i, j])
-            pivots[j] = pivot
-            if largest == 0.0:
-                return False
-            if pivot != j:
-                for column in range(m):
-                    a[j, column], a[pivot, column] = a[pivot, column], a[j, column]
-            inverse = 1.0 / a[j, j]
-            pivot_row = a[j]
-            for i in range(j + 1, m):
-                row = a[i]
-                multiplier = row[j] * inverse
-                row[j] = multiplier
-                for column in range(j + 1, last):
-                    row[column] -= multiplier * pivot_row[column]
-        if last == m:
-            break
-        for j in range(first, last):  # the panel's rows of U: L11 U12 = A12
-            pivot_row = a[j]
-            for i in range(j + 1, last):
-                row, multiplier = a[i], a[i, j]
-                for column in range(last, m):
-                    row[column] -= multiplier * pivot_row[column]
-        lower = np.ascontiguousarray(a[last:, first:last])
-        upper = np.ascontiguousarray(a[first:last, last:])
-        a[last:, last:] -= np.dot(lower, upper)
-    return True
+@numba.njit(cache=True)
+def _lu(A: np.ndarray, pivots: np.ndarray, getrf: object) -> tuple[np.ndarray, bool]:
+    """LAPACK's LU with partial pivoting of A (m, m), P A = L U (L unit lower, below the
+    diagonal; U on and above it): the factor (a Fortran-order copy of A overwritten) and
+    whether A is regular; pivots[j] (0-based) is the row swapped with row j, in order."""
+    m = A.shape[0]
+    factor = np.empty((m, m)).T  # Fortran order, as LAPACK reads it
+    factor[:, :] = A
+    numbers = np.array([m, m, m, 0], np.int32)  # m, n, lda, info
+    swaps = np.empty(m, np.int32)
+    getrf(
+        numbers[0:].ctypes,
+        numbers[1:].ctypes,
+        factor.ctypes,
+        numbers[2:].ctypes,
+        swaps.ctypes,
+        numbers[3:].ctypes,
+    )
+    for j in range(m):
+        pivots[j] = swaps[j] - 1
+    return factor, numbers[3] == 0
 
 
 @numba.njit(cache=True)
 def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo) -> bool:
     """Factor A (m, m, C order) into the memo, made for `key` (m,): Cholesky if `symmetric`
     and A is positive definite (np.linalg.cholesky raises if not), else LU
-    (`_lu_in_place`); False for a singular A (the memo then holds no factor)."""
+    (`_lu`, LAPACK's); False for a singular A (the memo then holds no factor)."""
     m = A.shape[0]
     memo.kind[0] = _NO_FACTOR
     factor = np.empty((0, 0))
@@ -779,8 +764,8 @@ def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo) -
         except Exception:  # not positive definite to round-off: LU
             pass
     if memo.kind[0] == _NO_FACTOR:
-        factor = A.copy()
-        if not _lu_in_place(factor, memo.pivots):
+        factor, regular = _lu(A, memo.pivots, memo.getrf)
+        if not regular:
             return False
         memo.kind[0] = _LU
     _triangles(factor, m, memo.kind[0] == _CHOLESKY, memo.triangles)
