@@ -75,6 +75,11 @@ class Correction:
         """G^{-1} values, for values of shape (m,) or (m, k)."""
         return scipy.linalg.cho_solve(self.gram, values, check_finite=False)
 
+    def add_held(self, w: np.ndarray, held_force: np.ndarray) -> None:
+        """w += R[:, D] held_force [N] (m,), in place: one product with the kept rows (R is
+        symmetric), cheaper than the back-substitution it replaces."""
+        w += held_force @ self.held_rows
+
     def holding_forces(self, w: np.ndarray, target: np.ndarray) -> np.ndarray:
         """f_D [N], shape (m,), that bring w[D] to `target` [m/s] (m,)."""
         return self.solve(target - w[self.dofs])

@@ -321,13 +321,6 @@ _NO_POSITIONS = np.zeros(0, np.int64)
 _NO_TARGETS = np.zeros(0)
 
 
-def _on_dofs(values: np.ndarray, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
-    """A DOF vector (n_dofs,) holding `values` at `dofs` and zero elsewhere."""
-    out = np.zeros(n_dofs)
-    out[dofs] = values
-    return out
-
-
 def _positions(active: ActiveSet, keys: set[str]) -> np.ndarray:
     """Positions in active.dofs of the DOFs of the constraints with these keys, in order."""
     blocks = [
@@ -589,7 +582,7 @@ class Implicit:
         held_force = _NO_TARGETS
         if correction is not None:
             held_force = correction.holding_forces(w, target[plan.held])
-            fac.add_response(w, _on_dofs(held_force, correction.dofs, w.size), hth)
+            correction.add_held(w, held_force)
         contact_force = None
         if contact is not None:
             context = self._context(state, dt, w.copy(), plan)
@@ -604,7 +597,8 @@ class Implicit:
             else:
                 change = correction.released_forces(contact_force)
                 held_force = held_force + change
-                fac.add_response(w, contact_force + _on_dofs(change, correction.dofs, w.size), hth)
+                fac.add_response(w, contact_force, hth)
+                correction.add_held(w, change)
         reactions = np.empty(active.dofs.size)
         if fac.fixed.size:
             rows = fac.S_fixed_rows
