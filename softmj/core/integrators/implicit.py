@@ -623,27 +623,16 @@ class Implicit:
         """The contact solver's view of this step: the response of the plan's factorization,
         corrected for the DOFs its correction holds."""
         fac, correction, hth = plan.factored, plan.correction, dt * self.theta
-        if correction is None:
-            return StepContext(
-                state.t,
-                dt,
-                self.theta,
-                state,
-                w_free,
-                lambda dofs: fac.response(dofs, hth),
-                lambda dofs: fac.delassus(dofs, hth),
-                plan.serial,
-            )
-        return StepContext(
-            state.t,
-            dt,
-            self.theta,
-            state,
-            w_free,
-            lambda dofs: correction.response(fac.response(dofs, hth), dofs),
-            lambda dofs: correction.delassus(fac.delassus(dofs, hth), dofs),
-            plan.serial,
-        )
+
+        def response(dofs: np.ndarray) -> np.ndarray:
+            base = fac.response(dofs, hth)
+            return base if correction is None else correction.response(base, dofs)
+
+        def delassus(dofs: np.ndarray) -> np.ndarray:
+            base = fac.delassus(dofs, hth)
+            return base if correction is None else correction.delassus(base, dofs)
+
+        return StepContext(state.t, dt, self.theta, state, w_free, response, delassus, plan.serial)
 
     def _energy(
         self,
