@@ -302,6 +302,45 @@ def test_block_resting_on_plane_carries_mg_and_matches_static_solution(friction)
     print(f"mu={friction}: |F/mg - 1| = {abs(total[1] / weight - 1):.2e}, u error {error:.2e}")
 
 
+@pytest.mark.slow
+def test_refined_3d_block_on_a_sticking_plane_carries_mg_over_hundreds_of_contacts() -> None:
+    """The resting-block check on a refined 3D mesh: 15 x 15 x 4 nodes, its 225 bottom nodes
+    in contact with a plane of friction 1. Settled, the contacts carry exactly m g with no
+    net tangential force, and the block matches the static linear-FE solution with the
+    bottom clamped (every bottom node sticks: the largest |f_t| / f_n along the run is 0.89;
+    the independent computation is a sparse solve of K u = f on the other DOFs). Measured:
+    weight to 4e-15, u to 1e-13."""
+    import scipy.sparse.linalg
+
+    mesh = box((0.06, 0.06, 0.02), (15, 15, 4))
+    body = Body(mesh=mesh, material=KelvinVoigt(1e4, 200.0, 0.3), density=1000.0)
+    sim = Simulation(body, dt=2e-3, gravity=(0.0, 0.0, -G))
+    contact = ObstacleContact(body, [StaticObstacle(kind="plane", friction=1.0)], margin=1e-3)
+    worst = {"residual": 0.0, "contacts": 0}
+
+    def observe(state, result):
+        worst["residual"] = max(worst["residual"], result.residual)
+        worst["contacts"] = max(worst["contacts"], result.contacts.size)
+
+    advance(sim, contact, 300, observe)
+    bottom = mesh.nodes_where(lambda p: p[:, 2] < 1e-9)
+    assert bottom.size == worst["contacts"] == 225
+    total = contact.last.force.reshape(-1, 3).sum(axis=0)
+    weight = body.total_mass() * G
+    assert abs(total[2] / weight - 1.0) < 1e-6
+    assert np.abs(total[:2]).max() < 1e-9 * weight
+    assert worst["residual"] < 1e-10
+
+    K = body.matrix(body.spring_data).tocsr()
+    held = np.concatenate([3 * bottom, 3 * bottom + 1, 3 * bottom + 2])
+    free = np.setdiff1d(np.arange(body.n_dofs), held)
+    u = np.zeros(body.n_dofs)
+    u[free] = scipy.sparse.linalg.spsolve(
+        K[free][:, free].tocsc(), sim.problem.gravity_force()[free]
+    )
+    assert np.abs(sim.state.u - u).max() / np.abs(u).max() < 1e-4
+
+
 # Contact: no tunnelling ------------------------------------------------------------------------
 
 
