@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from softmj.core import delassus
+from softmj.core import delassus, dense
 from softmj.core.delassus import Delassus, contact_frames, local_delassus, newton, solve
 
 
@@ -300,7 +300,7 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
 def _solved(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> np.ndarray:
     """`_memo_solve` on copies (A in C order, as the Newton step builds it)."""
     x = b.copy()
-    assert delassus._memo_solve(np.ascontiguousarray(A), x, symmetric, key, memo)
+    assert dense.solve_on_memo(np.ascontiguousarray(A), x, symmetric, key, memo)
     return x
 
 
@@ -317,11 +317,11 @@ def test_newton_solves_factor_anew_with_cholesky_or_lu_and_match_numpy() -> None
         b = rng.standard_normal(m)
         key = np.arange(m, dtype=np.int64)
         for A, symmetric, kind in (
-            (spd, True, delassus._CHOLESKY),
-            (indefinite, True, delassus._LU),
-            (unsymmetric, False, delassus._LU),
+            (spd, True, dense.CHOLESKY),
+            (indefinite, True, dense.LU),
+            (unsymmetric, False, dense.LU),
         ):
-            memo = delassus.factor_memo(m + 3)  # room to spare, as a contact solver keeps it
+            memo = dense.factor_memo(m + 3)  # room to spare, as a contact solver keeps it
             kept = A.copy()
             x = _solved(A, b, symmetric, key, memo)
             np.testing.assert_allclose(x, np.linalg.solve(kept, b), rtol=1e-10, atol=1e-12)
@@ -337,7 +337,7 @@ def _factored_spd(m: int, seed: int):
     A = B @ B.T + m * np.eye(m)
     b = rng.standard_normal(m)
     key = np.arange(m, dtype=np.int64)
-    memo = delassus.factor_memo(m)
+    memo = dense.factor_memo(m)
     _solved(A, b, True, key, memo)
     return A, b, key, memo, rng.standard_normal((m, m))
 
@@ -347,7 +347,7 @@ def _assert_solved_to_backward_error(A: np.ndarray, b: np.ndarray, x: np.ndarray
     np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10, atol=1e-13)
     residual = np.abs(b - A @ x).max()
     scale = np.abs(A).sum(axis=1).max() * np.abs(x).max() + np.abs(b).max()
-    assert residual <= delassus.LAGGED_BACKWARD_ERROR * scale
+    assert residual <= dense.LAGGED_BACKWARD_ERROR * scale
 
 
 def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -> None:
@@ -379,7 +379,7 @@ def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_ne
     for scale, refined in ((0.6, True), (6.0, False)):
         moved = A + scale * (E + E.T)
         rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
-        assert (0.1 < rate < delassus.LAGGED_RATE) if refined else rate > delassus.LAGGED_RATE
+        assert (0.1 < rate < dense.LAGGED_RATE) if refined else rate > dense.LAGGED_RATE
         factored = memo.factored[0]
         _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
         assert memo.factored[0] == factored + (not refined)
@@ -390,11 +390,11 @@ def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> N
     right-hand side untouched and no factor kept (the next solve factors afresh)."""
     A = np.ones((3, 3))
     b = np.array([1.0, 2.0, 3.0])
-    memo = delassus.factor_memo(3)
+    memo = dense.factor_memo(3)
     x = b.copy()
-    assert not delassus._memo_solve(A, x, True, np.arange(3, dtype=np.int64), memo)
+    assert not dense.solve_on_memo(A, x, True, np.arange(3, dtype=np.int64), memo)
     np.testing.assert_array_equal(x, b)
-    assert memo.kind[0] == delassus._NO_FACTOR
+    assert memo.kind[0] == dense.NO_FACTOR
 
 
 @pytest.mark.parametrize("m", [1, 5, 33, 150])
@@ -406,11 +406,11 @@ def test_lu_is_lapack_dgetrf_factor_and_row_swaps(m: int) -> None:
     A = rng.standard_normal((m, m))
     expected, expected_pivots = scipy.linalg.lu_factor(A)
     pivots = np.empty(m, np.int64)
-    factor, regular = delassus._lu(A, pivots, delassus.DGETRF)
+    factor, regular = dense._lu(A, pivots, dense.DGETRF)
     assert regular
     np.testing.assert_array_equal(pivots, expected_pivots)
     np.testing.assert_allclose(factor, expected, rtol=1e-12, atol=1e-13)
     A[:, 0] = 0.0
-    assert not delassus._lu(A, pivots, delassus.DGETRF)[1]
+    assert not dense._lu(A, pivots, dense.DGETRF)[1]
     if m > 1:
         assert (pivots != np.arange(m)).any()

@@ -40,14 +40,13 @@ import numpy as np
 from softmj.core.delassus import (
     UNKNOWN,
     ContactStep,
-    FactorMemo,
     SolveOptions,
     SolverState,
     contact_dofs,
-    factor_memo,
     local_memo,
     solve_step,
 )
+from softmj.core.dense import FactorMemo, factor_memo
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.validate import finite_array, positive
 from softmj.errors import ContactError
@@ -242,7 +241,7 @@ def solve_contacts(
         max_push_out_speed: if set [m/s], an existing penetration is removed at most this fast
             (-g/dt is capped), so deep penetrations resolve over several steps instead of
             ejecting the node in one; None removes any penetration within the step.
-        memo: a `softmj.core.delassus.factor_memo` of at least c dim unknowns that keeps the
+        memo: a `softmj.core.dense.factor_memo` of at least c dim unknowns that keeps the
             last Newton factor for the next solve (a persistent contact set then reuses it);
             None solves with a fresh one.
 

@@ -15,15 +15,10 @@ of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.co
   a sliding contact's tangential force is eliminated (it is mu s p_n after the step), so
   the dense solve has one unknown fewer per sliding contact (`_planar_sliding_step`). A
   solve of a persistent contact set starts from the statuses the last one ended with, and
-  the factor of the last Newton matrix is kept (`factor_memo`): a matrix for the same
+  the factor of the last Newton matrix is kept (`softmj.core.dense`): a matrix for the same
   contacts and statuses, which moves with the contact frames (and in 3D the sliding
   directions), is solved on it by iterative refinement while that costs less than
-  factoring it again. The matrix is built in C order, and the factor's triangles are kept
-  as two lower triangular C-order matrices, so the refinement's residuals and triangular
-  solves are contiguous, vectorized dot products. The factor is numba's np.linalg.cholesky
-  (which raises when the matrix is not positive definite: LU then), or LAPACK's dgetrf
-  through scipy's public Cython LAPACK (`DGETRF`: numba has no public LU that returns its
-  factor); a singular matrix ends the Newton attempt.
+  factoring it again; a singular matrix ends the Newton attempt.
 * `solve`: that Newton first (for a warm start), else and as a fallback projected
   Gauss-Seidel (PGS) sweeps with a periodic Newton polish.
 
@@ -37,42 +32,24 @@ compiled once and cached (`@numba.njit(cache=True)`; the first call with nothing
 compiles for a while): one Python-to-numba call per step (`solve_step`), which takes the
 step's contacts, the solver's options and what it keeps between steps as three named tuples
 (`ContactStep`, `SolveOptions`, `SolverState`). When a node has several contacts the Newton
-matrix may be singular and its step is numba's np.linalg.lstsq (least norm).
+matrix may be singular and its step is a least-norm solve (`softmj.core.dense.least_squares`).
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
 from typing import NamedTuple
 
 import numba
 import numpy as np
-from numba.extending import get_cython_function_address
+
+from softmj.core.dense import FactorMemo, factor_memo, least_squares, solve_on_memo
 
 #: Newton steps per attempt (the active-set start and each polish).
 NEWTON_STEPS = 8
 #: A compliance below this fraction of the largest is on held DOFs (floored or dropped).
 HELD_COMPLIANCE = 1e-12
 
-#: A Newton matrix for the same contacts and statuses as the factor kept from the last one
-#: (the next Newton step of a solve, or the next coupling step of a persistent contact set,
-#: whose matrix moves with the contact frames and, in 3D, the sliding directions) is solved
-#: on that factor by iterative refinement, with up to max(LAGGED_CORRECTIONS, m //
-#: LAGGED_UNKNOWNS_PER_CORRECTION) corrections for m unknowns (a correction, one triangular
-#: solve and one residual, costs about 4 m^2 flops; a new LU factor about 2 m^3 / 3, so m / 6
-#: corrections cost as much) ...
-LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 8
-#: ... until the backward error |b - A x| / (|A| |x| + |b|) (max norms) is below this (a
-#: direct solve reaches about 1e-16); the matrix is factored anew when the errors' rate
-#: (each correction's error over the last) predicts that the corrections left will not get
-#: there, or is not below LAGGED_RATE.
-LAGGED_BACKWARD_ERROR, LAGGED_RATE = 1e-13, 0.5
-
-#: Singular values below this fraction of the largest are dropped by the least-squares step.
-LEAST_SQUARES_RCOND = 1e-12
-#: Kinds of factor a memo holds (`FactorMemo.kind`).
-_NO_FACTOR, _CHOLESKY, _LU = 0, 1, 2
 #: A contact's status in a Newton step (`_status`); UNKNOWN asks for the augmented test.
 UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
 _NO_STATUSES = np.zeros(0, np.int64)
@@ -336,7 +313,7 @@ class Delassus:
         self.shape = self.y0.shape  # (c, d)
         # A tangential direction held by a constraint has no compliance: its alpha is floored.
         self.wnn, self.alpha, self.floor = _compliances(self.Wl, self.shape[1])
-        self.memo = factor_memo(self.Wl.shape[0])  # the last Newton factor (`_memo_solve`)
+        self.memo = factor_memo(self.Wl.shape[0])  # the last Newton factor (`solve_on_memo`)
 
     def velocity(self, p: np.ndarray) -> np.ndarray:
         """Relative velocities y0 + Wl p [m/s] of forces p, shape (c, d)."""
@@ -588,237 +565,6 @@ def _jacobian_row(
     return p[i, a] - radius * direction[t]
 
 
-class FactorMemo(NamedTuple):
-    """The last Newton factor, kept between solves (`factor_memo`; its arrays are written in
-    place, the one-element ones hold a number).
-
-    Attributes:
-        size: (1,) the factor's unknowns m.
-        kind: (1,) _NO_FACTOR, _CHOLESKY or _LU.
-        refined: (1,) solves done on a kept factor (`_memo_solve`).
-        factored: (1,) factorizations done.
-        key: (k,) the contacts and statuses the factor was made for (its first m).
-        pivots: (k,) LU's row swaps: row i was swapped with row pivots[i], in order.
-        triangles: (2, k k) the factor's two triangles as the solves read them (`_triangles`).
-        getrf: LAPACK's dgetrf (`DGETRF`), which kernels call for the LU.
-    """
-
-    size: np.ndarray
-    kind: np.ndarray
-    refined: np.ndarray
-    factored: np.ndarray
-    key: np.ndarray
-    pivots: np.ndarray
-    triangles: np.ndarray
-    getrf: object
-
-
-#: LAPACK's LU, dgetrf(m, n, a, lda, ipiv, info) (every argument a pointer; Fortran order,
-#: 32-bit integers, 1-based row swaps), from scipy's public Cython LAPACK: numba's own
-#: np.linalg has no LU that returns its factor. Kernels take it as an argument (in the
-#: memo): a function pointer in a global would keep numba from caching them.
-DGETRF = ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 6)(
-    get_cython_function_address("scipy.linalg.cython_lapack", "dgetrf")
-)
-
-
-def factor_memo(k: int) -> FactorMemo:
-    """Room for the Newton factor of up to k unknowns, holding none."""
-    return FactorMemo(
-        size=np.zeros(1, np.int64),
-        kind=np.full(1, _NO_FACTOR, np.int64),
-        refined=np.zeros(1, np.int64),
-        factored=np.zeros(1, np.int64),
-        key=np.zeros(k, np.int64),
-        pivots=np.zeros(k, np.int64),
-        triangles=np.zeros((2, k * k)),
-        getrf=DGETRF,
-    )
-
-
-@numba.njit(cache=True)
-def _triangles(factor: np.ndarray, m: int, cholesky: bool, out: np.ndarray) -> None:
-    """The factor's triangles as two lower triangular m x m matrices in C order, out[0] and
-    out[1] (flat): the lower one (L; unit diagonal, not stored, for LU) and the upper one
-    reversed in both axes (J U J, or J L^T J for Cholesky, J the reversal), so both solves
-    are forward substitutions over rows that follow each other in memory."""
-    lower, upper = out[0, : m * m].reshape((m, m)), out[1, : m * m].reshape((m, m))
-    for i in range(m):
-        for j in range(i + 1):
-            lower[i, j] = factor[i, j]
-            # row i of J U J is row m-1-i of U reversed; of J L^T J, column m-1-i of L
-            a, b = m - 1 - i, m - 1 - j
-            upper[i, j] = factor[b, a] if cholesky else factor[a, b]
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _forward(rows: np.ndarray, x: np.ndarray, unit: bool) -> None:
-    """x = T^{-1} x in place, T = rows (m, m) lower triangular (C order; a unit diagonal if
-    `unit`), by rows: one contiguous dot product per unknown, reassociated (vectorized)."""
-    for i in range(rows.shape[0]):
-        row = rows[i]
-        total = 0.0
-        for j in range(i):
-            total += row[j] * x[j]
-        x[i] -= total
-        if not unit:
-            x[i] /= row[i]
-
-
-@numba.njit(cache=True)
-def _factor_solve(memo: FactorMemo, m: int, x: np.ndarray) -> None:
-    """x = F^{-1} x in place with the memo's factor F of size m (Cholesky: L L^T; LU: P L U
-    with unit lower L): the row swaps, L y = x, then U x = y (or L^T x = y) as the forward
-    substitution J U J (J x) = J y on the reversed upper triangle (`_triangles`). The sums
-    are reassociated: results move at round-off, and a solve on a kept factor is checked by
-    its backward error anyway (`_memo_solve`)."""
-    triangles = memo.triangles
-    lu = memo.kind[0] != _CHOLESKY
-    if lu:
-        for i in range(m):  # the row swaps, in order
-            j = memo.pivots[i]
-            if j != i:
-                x[i], x[j] = x[j], x[i]
-    _forward(triangles[0, : m * m].reshape((m, m)), x, lu)
-    _reverse(x, m)
-    _forward(triangles[1, : m * m].reshape((m, m)), x, False)
-    _reverse(x, m)
-
-
-@numba.njit(cache=True)
-def _reverse(x: np.ndarray, m: int) -> None:
-    """x[:m] reversed, in place."""
-    for i in range(m // 2):
-        x[i], x[m - 1 - i] = x[m - 1 - i], x[i]
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _row_sum_norm(A: np.ndarray) -> float:
-    """The largest row sum of |A| (A (m, m) in C order)."""
-    largest = 0.0
-    for i in range(A.shape[0]):
-        row = A[i]
-        total = 0.0
-        for j in range(A.shape[1]):
-            total += abs(row[j])
-        largest = max(largest, total)
-    return largest
-
-
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _backward_error(
-    A: np.ndarray, x: np.ndarray, b: np.ndarray, r: np.ndarray, norm: float
-) -> float:
-    """r = b - A x (A (m, m) in C order, a dot product per row) and the backward error
-    |r| / (|A| |x| + |b|), max norms, with |A| = `norm` (`_row_sum_norm`, the same for every
-    correction of one solve)."""
-    m = b.size
-    worst = scale_x = scale_b = 0.0
-    for i in range(m):
-        row = A[i]
-        total = 0.0
-        for j in range(m):
-            total += row[j] * x[j]
-        r[i] = b[i] - total
-        worst = max(worst, abs(r[i]))
-        scale_x, scale_b = max(scale_x, abs(x[i])), max(scale_b, abs(b[i]))
-    scale = norm * scale_x + scale_b
-    return worst / scale if scale > 0.0 else worst
-
-
-@numba.njit(cache=True)
-def _lu(A: np.ndarray, pivots: np.ndarray, getrf: object) -> tuple[np.ndarray, bool]:
-    """LAPACK's LU with partial pivoting of A (m, m), P A = L U (L unit lower, below the
-    diagonal; U on and above it): the factor (a Fortran-order copy of A overwritten) and
-    whether A is regular; pivots[j] (0-based) is the row swapped with row j, in order."""
-    m = A.shape[0]
-    factor = np.empty((m, m)).T  # Fortran order, as LAPACK reads it
-    factor[:, :] = A
-    numbers = np.array([m, m, m, 0], np.int32)  # m, n, lda, info
-    swaps = np.empty(m, np.int32)
-    getrf(
-        numbers[0:].ctypes,
-        numbers[1:].ctypes,
-        factor.ctypes,
-        numbers[2:].ctypes,
-        swaps.ctypes,
-        numbers[3:].ctypes,
-    )
-    for j in range(m):
-        pivots[j] = swaps[j] - 1
-    return factor, numbers[3] == 0
-
-
-@numba.njit(cache=True)
-def _factor(A: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo) -> bool:
-    """Factor A (m, m, C order) into the memo, made for `key` (m,): Cholesky if `symmetric`
-    and A is positive definite (np.linalg.cholesky raises if not), else LU
-    (`_lu`, LAPACK's); False for a singular A (the memo then holds no factor)."""
-    m = A.shape[0]
-    memo.kind[0] = _NO_FACTOR
-    factor = np.empty((0, 0))
-    if symmetric:
-        try:
-            factor = np.linalg.cholesky(A)
-            memo.kind[0] = _CHOLESKY
-        except Exception:  # not positive definite to round-off: LU
-            pass
-    if memo.kind[0] == _NO_FACTOR:
-        factor, regular = _lu(A, memo.pivots, memo.getrf)
-        if not regular:
-            return False
-        memo.kind[0] = _LU
-    _triangles(factor, m, memo.kind[0] == _CHOLESKY, memo.triangles)
-    memo.size[0] = m
-    memo.key[:m] = key
-    return True
-
-
-@numba.njit(cache=True)
-def _memo_solve(
-    A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo: FactorMemo
-) -> bool:
-    """b = A^{-1} b in place, A (m, m) in C order; False (b untouched) if A is singular.
-
-    If the memo holds a factor made for the same key, A is solved on it by iterative
-    refinement (`LAGGED_CORRECTIONS`, `LAGGED_BACKWARD_ERROR`): exact in one correction when
-    A is the matrix factored, a few when it moved a little. Otherwise, or if the refinement
-    will not get there within the corrections that cost less than a factorization, A is
-    factored into the memo (`_factor`) and solved directly.
-    """
-    m = b.size
-    if memo.kind[0] != _NO_FACTOR and memo.size[0] == m and (memo.key[:m] == key).all():
-        x = b.copy()
-        _factor_solve(memo, m, x)
-        r = np.empty(m)
-        norm = _row_sum_norm(A)
-        error = _backward_error(A, x, b, r, norm)
-        budget = max(LAGGED_CORRECTIONS, m // LAGGED_UNKNOWNS_PER_CORRECTION)
-        for done in range(1, budget + 1):
-            if not error > LAGGED_BACKWARD_ERROR:
-                break
-            _factor_solve(memo, m, r)
-            x += r
-            last, error = error, _backward_error(A, x, b, r, norm)
-            rate = error / last
-            if not rate < LAGGED_RATE:
-                break
-            # corrections still needed at this rate: rate^n error <= the tolerance
-            if error > LAGGED_BACKWARD_ERROR and rate > 0.0:
-                needed = math.log(LAGGED_BACKWARD_ERROR / error) / math.log(rate)
-                if needed > budget - done:
-                    break
-        if error <= LAGGED_BACKWARD_ERROR:
-            b[:] = x
-            memo.refined[0] += 1
-            return True
-    memo.factored[0] += 1
-    if not _factor(A, symmetric, key, memo):
-        return False
-    _factor_solve(memo, m, b)
-    return True
-
-
 @numba.njit(cache=True)
 def _status(
     p: np.ndarray,
@@ -864,7 +610,7 @@ def _newton_step(
     whose augmented test flips a contact at the edge of its cone would cost a second step).
     Separated contacts drop out (p = 0); sticking ones keep y_n + rate = 0 and y_t = 0,
     sliding ones y_n + rate = 0 and p_t = mu zn zt/|zt| (linearized). One dense solve on
-    the contacts not separated gives the new forces (`_memo_solve`, on the factor kept in
+    the contacts not separated gives the new forces (`solve_on_memo`, on the factor kept in
     `memo` when it was made for the same statuses). Returns them and False (with zero
     forces) if the solve met a singular matrix.
     """
@@ -931,31 +677,19 @@ def _newton_step(
                 value -= known
             rhs[r] = value
     if redundant:  # a node in two contacts: A may be singular, take the least-norm step
-        solved = _least_squares(A, rhs)
+        solved = least_squares(A, rhs)
     else:  # with no sliding row A is a principal block of the SPD Wl: Cholesky
         key = np.empty(m, np.int64)  # the contacts kept and which of them slide
         for q in range(n_on):
             for a in range(d):
                 key[q * d + a] = 2 * on[q] + slide[on[q]]
-        solved = _memo_solve(A, rhs, not sliding, key, memo)
+        solved = solve_on_memo(A, rhs, not sliding, key, memo)
     if not solved:
         return new, False
     for q in range(n_on):  # rhs is now the step
         for a in range(d):
             new[on[q], a] = p[on[q], a] - rhs[q * d + a]
     return new, True
-
-
-@numba.njit(cache=True)
-def _least_squares(A: np.ndarray, b: np.ndarray) -> bool:
-    """b = the least-norm least-squares solution of A x = b, in place (np.linalg.lstsq,
-    singular values below LEAST_SQUARES_RCOND of the largest dropped); False (b untouched)
-    if the SVD did not converge or A or b is not finite."""
-    try:
-        b[:] = np.linalg.lstsq(A, b, LEAST_SQUARES_RCOND)[0]
-    except Exception:
-        return False
-    return True
 
 
 @numba.njit(cache=True)
@@ -1017,7 +751,7 @@ def _planar_sliding_step(
             A[r, jj] = source[column] + (fold[jj] * source[column + 1] if fold[jj] else 0.0)
         rhs[r] = value
     new = np.zeros((c, 2))
-    if not _memo_solve(A, rhs, False, key[:m], memo):
+    if not solve_on_memo(A, rhs, False, key[:m], memo):
         return new, False
     for r in range(m):  # rhs is now the step
         g = columns[r]
