@@ -37,8 +37,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from softmj.core.contact_law import UNKNOWN
 from softmj.core.delassus import (
-    UNKNOWN,
     ContactStep,
     SolveOptions,
     SolverState,

@@ -4,7 +4,8 @@ Within an implicit step the contacts' relative velocities are affine in their fo
 y = y0 + Wl p, with p and y of shape (c, d) in each contact's frame (n, t1, t2) and Wl the
 (k x k, k = c d) Delassus operator in those frames (`local_delassus`; kept between the solves
 of a contact set whose block and normals stay, `_local_operator`); the end-of-step gap rate
-of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact):
+of contact i is y_n,i + rate_i. Solved are Signorini and Coulomb (softmj.core.contact; their
+residual, statuses and Newton rows are `softmj.core.contact_law`):
 
 * `newton`: active-set (semismooth) Newton steps on the Alart-Curnier equations. The forces
   and velocities give each contact a status (separated, sticking, or sliding along a
@@ -43,6 +44,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from softmj.core import contact_law as law
 from softmj.core.dense import FactorMemo, factor_memo, least_squares, solve_on_memo
 
 #: Newton steps per attempt (the active-set start and each polish).
@@ -50,8 +52,6 @@ NEWTON_STEPS = 8
 #: A compliance below this fraction of the largest is on held DOFs (floored or dropped).
 HELD_COMPLIANCE = 1e-12
 
-#: A contact's status in a Newton step (`_status`); UNKNOWN asks for the augmented test.
-UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
 _NO_STATUSES = np.zeros(0, np.int64)
 #: Columns of the per-contact PGS constants (`_sweep_constants`).
 _CP0, _CP1, _I00, _I01, _I11, _A00, _A01, _A11, _L0, _L1, _V00, _V01, _V10, _V11 = range(14)
@@ -317,17 +317,17 @@ class Delassus:
 
     def velocity(self, p: np.ndarray) -> np.ndarray:
         """Relative velocities y0 + Wl p [m/s] of forces p, shape (c, d)."""
-        return _velocity(self.Wl, self.y0, np.ascontiguousarray(p, dtype=np.float64))
+        return law.velocity(self.Wl, self.y0, np.ascontiguousarray(p, dtype=np.float64))
 
     def residual(self, p: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Natural-map residual of each contact in velocity units [m/s], shape (c,)."""
         residuals = np.empty(self.shape[0])
-        _residual(p, y, self.rate, self.mu, self.wnn, self.alpha, residuals)
+        law.residual(p, y, self.rate, self.mu, self.wnn, self.alpha, residuals)
         return residuals
 
     def project(self, p: np.ndarray) -> bool:
         """Put forces p (c, d) into their friction cones, in place; False if already inside."""
-        return _project(p, self.mu)
+        return law.project(p, self.mu)
 
     def newton_step(self, p: np.ndarray, y: np.ndarray) -> np.ndarray:
         """One semismooth Newton step on the Alart-Curnier equations at p (`_newton_step`);
@@ -435,161 +435,6 @@ def _compliances(Wl: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, float]
     return wnn, alpha, floor
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
-def _velocity(Wl: np.ndarray, y0: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """y0 + Wl p, shape (c, d) (the row sums reassociated, so vectorized)."""
-    flat_p = p.ravel()
-    y = np.empty_like(y0)
-    flat_y, flat_y0 = y.ravel(), y0.ravel()
-    for r in range(Wl.shape[0]):
-        total = 0.0
-        for j in range(Wl.shape[1]):
-            total += Wl[r, j] * flat_p[j]
-        flat_y[r] = flat_y0[r] + total
-    return y
-
-
-@numba.njit(cache=True)
-def _tangent_norm(x: np.ndarray, i: int) -> float:
-    """|x[i, 1:]|."""
-    return abs(x[i, 1]) if x.shape[1] == 2 else math.hypot(x[i, 1], x[i, 2])
-
-
-@numba.njit(cache=True)
-def _residual(
-    p: np.ndarray,
-    y: np.ndarray,
-    rate: np.ndarray,
-    mu: np.ndarray,
-    wnn: np.ndarray,
-    alpha: np.ndarray,
-    out: np.ndarray,
-) -> float:
-    """Natural-map residual of each contact [m/s] into out (c,); returns their largest.
-
-    min(wnn p_n, y_n + rate) and alpha |p_t - proj(z)| with z = p_t - y_t/alpha projected on
-    the disk of radius mu p_n (on the far side when p_n < 0).
-    """
-    c, d = p.shape
-    largest = 0.0
-    for i in range(c):
-        normal = min(wnn[i] * p[i, 0], y[i, 0] + rate[i])
-        z0 = p[i, 1] - y[i, 1] / alpha[i]
-        if d == 2:
-            z1 = 0.0
-            norm = abs(z0)
-        else:
-            z1 = p[i, 2] - y[i, 2] / alpha[i]
-            norm = math.hypot(z0, z1)
-        shrink = min(mu[i] * p[i, 0] / (norm if norm > 0.0 else 1.0), 1.0)
-        e0 = p[i, 1] - z0 * shrink
-        if d == 2:
-            tangential = abs(e0)
-        else:
-            tangential = math.hypot(e0, p[i, 2] - z1 * shrink)
-        out[i] = math.hypot(normal, alpha[i] * tangential)
-        if out[i] > largest or math.isnan(out[i]):  # the largest, or NaN as np.max
-            largest = out[i]
-    return largest
-
-
-@numba.njit(cache=True)
-def _project(p: np.ndarray, mu: np.ndarray) -> bool:
-    """Put forces p (c, d) into their friction cones, in place; False if already inside."""
-    c, d = p.shape
-    inside = True
-    for i in range(c):
-        radius = mu[i] * p[i, 0]
-        if radius < 0.0 or _tangent_norm(p, i) > radius:
-            inside = False
-            break
-    if inside:
-        return False
-    for i in range(c):
-        radius = max(mu[i] * p[i, 0], 0.0)
-        p[i, 0] = max(p[i, 0], 0.0)
-        norm = _tangent_norm(p, i)
-        if norm > radius:
-            factor = radius / norm
-            for a in range(1, d):
-                p[i, a] *= factor
-    return True
-
-
-@numba.njit(cache=True)
-def _jacobian_row(
-    Wl: np.ndarray,
-    mu: float,
-    wnn: float,
-    alpha: float,
-    p: np.ndarray,
-    i: int,
-    a: int,
-    zt0: float,
-    zt1: float,
-    radius: float,
-    row: np.ndarray,
-) -> float:
-    """Row i d + a (a >= 1) of a sliding contact i into row (k,); returns its equation value.
-
-    The linearization of p_t - radius direction, direction = zt/|zt|, with zn and zt affine
-    in p through Wl (radius = mu zn); in 3D it has the bending term of the direction.
-    """
-    k = Wl.shape[0]
-    d = p.shape[1]
-    s = i * d
-    if d == 2:  # direction = +-1: no bending term
-        sign = 1.0 if zt0 > 0.0 else (-1.0 if zt0 < 0.0 else 0.0)
-        coefficient = sign * mu / wnn
-        for j in range(k):
-            row[j] = coefficient * Wl[s, j]
-        row[s] -= mu * sign
-        row[s + 1] += 1.0
-        return p[i, 1] - radius * sign
-    n = math.hypot(zt0, zt1)
-    safe = n if n > 0.0 else 1.0
-    on = 1.0 if n > 0.0 else 0.0
-    direction = (zt0 / safe * on, zt1 / safe * on)
-    bent = radius / safe if n > 0.0 else 0.0
-    t = a - 1
-    # bend = bent (I - direction direction^T), row t
-    bend0 = bent * ((1.0 if t == 0 else 0.0) - direction[t] * direction[0])
-    bend1 = bent * ((1.0 if t == 1 else 0.0) - direction[t] * direction[1])
-    normal = direction[t] * (mu / wnn)
-    b0, b1 = bend0 / alpha, bend1 / alpha
-    for j in range(k):
-        row[j] = normal * Wl[s, j] + (b0 * Wl[s + 1, j] + b1 * Wl[s + 2, j])
-    row[s] -= mu * direction[t]
-    row[s + 1] += (1.0 if t == 0 else 0.0) - bend0
-    row[s + 2] += (1.0 if t == 1 else 0.0) - bend1
-    return p[i, a] - radius * direction[t]
-
-
-@numba.njit(cache=True)
-def _status(
-    p: np.ndarray,
-    y: np.ndarray,
-    rate: np.ndarray,
-    mu: np.ndarray,
-    wnn: np.ndarray,
-    alpha: np.ndarray,
-    i: int,
-) -> int:
-    """Contact i's status at forces p and velocities y, by the augmented forces
-    zn = p_n - (y_n + rate)/wnn and zt = p_t - y_t/alpha: SEPARATED if zn <= 0, else
-    STICKING if |zt| <= mu zn, SLIDING otherwise (along zt/|zt|)."""
-    zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
-    if not zn > 0.0:
-        return SEPARATED
-    radius = mu[i] * zn
-    t0 = p[i, 1] - y[i, 1] / alpha[i]
-    if p.shape[1] == 2:
-        norm = abs(t0)
-    else:
-        norm = math.hypot(t0, p[i, 2] - y[i, 2] / alpha[i])
-    return SLIDING if radius <= 0.0 or norm > radius else STICKING
-
-
 @numba.njit(cache=True)
 def _newton_step(
     Wl: np.ndarray,
@@ -605,7 +450,7 @@ def _newton_step(
 ) -> tuple[np.ndarray, bool]:
     """One semismooth Newton step on the Alart-Curnier equations at p: the active-set step.
 
-    Statuses from the augmented forces (`_status`), or the `given` ones (c,) when they are
+    Statuses from the augmented forces (`law.status`), or the `given` ones (c,) when they are
     all known (the statuses a persistent contact set ended the last step with: a warm start
     whose augmented test flips a contact at the edge of its cone would cost a second step).
     Separated contacts drop out (p = 0); sticking ones keep y_n + rate = 0 and y_t = 0,
@@ -624,10 +469,10 @@ def _newton_step(
     n_on = 0
     off_forces = False  # a separated contact with a nonzero force
     sliding = False  # a contact not separated slides
-    known = given.size == c and (given >= SEPARATED).all()
+    known = given.size == c and (given >= law.SEPARATED).all()
     for i in range(c):
-        status = given[i] if known else _status(p, y, rate, mu, wnn, alpha, i)
-        if status == SEPARATED:
+        status = given[i] if known else law.status(p, y, rate, mu, wnn, alpha, i)
+        if status == law.SEPARATED:
             for a in range(d):
                 off_forces = off_forces or p[i, a] != 0.0
             continue
@@ -636,7 +481,7 @@ def _newton_step(
         radius[i] = mu[i] * (p[i, 0] - (y[i, 0] + rate[i]) / wnn[i])
         for a in range(d - 1):
             zt[i, a] = p[i, a + 1] - y[i, a + 1] / alpha[i]
-        slide[i] = status == SLIDING
+        slide[i] = status == law.SLIDING
         sliding = sliding or slide[i]
     if n_on == 0:
         return new, True
@@ -660,7 +505,7 @@ def _newton_step(
             r = q * d + a
             g = i * d + a
             if a > 0 and slide[i]:
-                value = _jacobian_row(
+                value = law.jacobian_row(
                     Wl, mu[i], wnn[i], alpha[i], p, i, a, zt[i, 0], zt[i, 1], radius[i], row
                 )
                 source = row
@@ -792,10 +637,10 @@ def _newton(
         steps += 1
         if not math.isfinite(p.sum()):
             break
-        y = _velocity(Wl, y0, p)
+        y = law.velocity(Wl, y0, p)
         projected = p.copy()
-        projected_y = _velocity(Wl, y0, projected) if _project(projected, mu) else y
-        projected_residual = _residual(projected, projected_y, rate, mu, wnn, alpha, residuals)
+        projected_y = law.velocity(Wl, y0, projected) if law.project(projected, mu) else y
+        projected_residual = law.residual(projected, projected_y, rate, mu, wnn, alpha, residuals)
         if projected_residual < best:
             best_p, best_y, best = projected, projected_y, projected_residual
         if best <= tol:
@@ -967,7 +812,7 @@ def _solve(
     """`solve` on the problem's arrays (the first Newton step on the `given` statuses when
     all are known); returns the forces p and their velocities y too."""
     c, d = p.shape
-    y = _velocity(Wl, y0, p)
+    y = law.velocity(Wl, y0, p)
     scale = 0.0
     for i in range(c):
         scale = max(scale, abs(rate[i]))
@@ -983,14 +828,14 @@ def _solve(
             Wl, y0, rate, mu, wnn, alpha, redundant, p, y, math.inf, tol, memo, given
         )
     if not newton_first or residual == math.inf:
-        residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
+        residual = law.residual(p, y, rate, mu, wnn, alpha, residuals)
     constants, WlT = np.empty((0, 14)), np.empty((0, 0))
     while residual > tol and sweeps < max_iterations:
         if sweeps == 0:
             constants, WlT = _sweep_constants(Wl, d, floor), np.ascontiguousarray(Wl.T)
         _pgs_sweep(WlT, rate, mu, wnn, constants, p, y)
         sweeps += 1
-        residual = _residual(p, y, rate, mu, wnn, alpha, residuals)
+        residual = law.residual(p, y, rate, mu, wnn, alpha, residuals)
         if residual > tol and sweeps % newton_every == 0:
             trial, trial_y, trial_residual, steps = _newton(
                 Wl, y0, rate, mu, wnn, alpha, redundant, p, y, residual, tol, memo, unknown
@@ -1059,7 +904,7 @@ class SolverState(NamedTuple):
     Attributes:
         factor: the last Newton factor, of room at least c d unknowns.
         local: the frames and operator in them (reused when the block and normals stay).
-        statuses: (c,) each contact's status in the last solve of the same contacts (UNKNOWN
+        statuses: (c,) each contact's status in the last solve of the same contacts (law.UNKNOWN
             if not known), overwritten with their statuses at the solution.
     """
 
@@ -1097,7 +942,7 @@ def solve_step(
     forces = np.zeros((c, d))
     force = np.zeros(w_free.size)
     given = statuses[live]
-    statuses[:] = SEPARATED  # contacts on held DOFs carry no force
+    statuses[:] = law.SEPARATED  # contacts on held DOFs carry no force
     if live.size == 0:
         return forces, force, 0, 0, 0.0
     if live.size < c:
@@ -1128,7 +973,7 @@ def solve_step(
         given,
     )
     for q in range(live.size):
-        statuses[live[q]] = _status(p, y, rate, mu, wnn, alpha, q)
+        statuses[live[q]] = law.status(p, y, rate, mu, wnn, alpha, q)
     forces[live] = _from_frames(frames, p)
     for i in range(c):
         for a in range(d):
