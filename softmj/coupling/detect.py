@@ -83,7 +83,7 @@ class GeomStates:
 
 @dataclass(frozen=True)
 class GeomTable:
-    """The fixed data of a list of geoms, as arrays (built once per list, see `geom_table`).
+    """The fixed data of a list of geoms, as arrays (`geom_table`; a detector makes its own once).
 
     Attributes:
         geoms: the geoms. ids, bodies: MuJoCo geom and body ids, shape (g,).
@@ -143,21 +143,9 @@ def _table(geoms: tuple[GeomInfo, ...]) -> GeomTable:
     )
 
 
-#: GeomTables by the ids of their GeomInfos; each entry keeps its geoms alive (so an id is
-#: never reused while cached). Geom lists are made once per soft body: a few entries.
-_TABLES: dict[tuple[int, ...], GeomTable] = {}
-_TABLES_KEPT = 64
-
-
 def geom_table(geoms: Sequence[GeomInfo]) -> GeomTable:
-    """The `GeomTable` of these geoms, cached by the identity of the (frozen) GeomInfos."""
-    key = tuple(map(id, geoms))
-    table = _TABLES.get(key)
-    if table is None:
-        if len(_TABLES) >= _TABLES_KEPT:
-            _TABLES.clear()
-        table = _TABLES[key] = _table(tuple(geoms))
-    return table
+    """The `GeomTable` of these geoms (a detector keeps its own; a few geoms: cheap to make)."""
+    return _table(tuple(geoms))
 
 
 # Compiled kernels ----------------------------------------------------------------------------
