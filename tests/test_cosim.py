@@ -253,8 +253,10 @@ def test_three_element_push_keeps_a_dent() -> None:
     assert result["residual_depth_mm"] > 0.5
 
 
-def test_grasped_cube_lifted_and_held_does_not_slip() -> None:
-    result = grasp_lift_3d.run(hold=0.3, scale=0.5, nodes=4)
+@pytest.mark.parametrize(("shape", "nodes"), [("cube", 4), ("cylinder", 3)])
+def test_grasped_body_lifted_and_held_does_not_slip(shape: str, nodes: int) -> None:
+    """The pads rise by the scenario's 50 mm; a body held without slip rises with them."""
+    result = grasp_lift_3d.run(hold=0.3, scale=0.5, nodes=nodes, shape=shape)
     assert result["lift_mm"] == pytest.approx(50.0, abs=1.0)
     assert result["slip_mm"] <= 1.0
     assert result["grip_force_N"] > 1.0

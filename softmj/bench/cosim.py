@@ -11,7 +11,8 @@ the ratios are fair on a noisy machine:
    first, factorizing, step left out, as the bare step is timed; the factorizations at
    grasps and releases count), and the grasp-lift's real-time factor (simulated time /
    wall time of the whole run); without --quick also the push on two finer meshes, to show
-   how the ratio goes with size.
+   how the ratio goes with size, and the grasp-lift of the realistic sizes the targets name:
+   a 10 x 10 x 10-node cube and a 366-node cylinder.
 2. MuJoCo's own flex beside softmj: the same elastic tet mesh (a block with its base
    pinned) pushed by models/pusher.xml's finger along the same servo targets at the same
    dt, MuJoCo as a raw ``<flex dim="3">`` (built by `softmj.bench.flex.flex_xml`, contacts
@@ -59,6 +60,8 @@ PUSH_DEPTH = 4e-3  # [m], finger target below the block's top
 BAD_E, BAD_NU, BAD_DENSITY, BAD_DAMPING = 1e4, 0.3, 1000.0, 0.01
 #: push_2d on finer meshes (nodes along x, z) and the simulated time of those runs [s].
 FINER_PUSH_NODES, FINER_PUSH_DURATION = ((49, 25), (97, 49)), 0.8
+#: The grasp-lift at realistic sizes: name, nodes, shape (softmj.demos.grasp_lift_3d.run).
+LARGER_GRASPS = (("grasp_lift_3d 10^3", 10, "cube"), ("grasp_lift_3d cyl", 5, "cylinder"))
 
 
 # Part 1: the demos -----------------------------------------------------------------------------
@@ -125,6 +128,8 @@ def example_cases(quick: bool) -> dict[str, Case]:
     # along the table grows with the mesh, and its dense solve with it).
     for nodes in () if quick else FINER_PUSH_NODES:
         cases[f"push_2d {nodes[0]}x{nodes[1]}"] = finer_push(nodes)
+    for name, nodes, shape in () if quick else LARGER_GRASPS:
+        cases[name] = larger_grasp(nodes, shape)
     return cases
 
 
@@ -137,6 +142,18 @@ def finer_push(nodes: tuple[int, int]) -> Case:
             push.scenario(push.DEPTH, FINER_PUSH_DURATION),
         ),
         lambda: bare_step_seconds(push.build("three_element", DT, nodes), "block", steps=100),
+    )
+
+
+def larger_grasp(nodes: int, shape: str) -> Case:
+    """The grasp-lift demo's `Case` on a larger body (`grasp_lift_3d.soft_mesh`)."""
+    return (
+        lambda: grasp.run(nodes=nodes, shape=shape),
+        lambda: scenario_alone_ms(
+            grasp.build("three_element", DT, nodes, shape),
+            grasp.scenario(grasp.SQUEEZE, grasp.LIFT, 2.0),
+        ),
+        lambda: bare_step_seconds(grasp.build("three_element", DT, nodes, shape), shape, 100),
     )
 
 
@@ -175,9 +192,9 @@ def example_table(quick: bool, rounds: int) -> dict:
             "real_time_factor": DT * result["steps"] / result["wall_s"],
             "max_action_reaction_rel": result["max_action_reaction_rel"],
         }
-    table["grasp_lift_3d"]["faster_than_real_time"] = (
-        table["grasp_lift_3d"]["real_time_factor"] > 1.0
-    )
+    for name, row in table.items():
+        if name.startswith("grasp_lift_3d"):
+            row["faster_than_real_time"] = row["real_time_factor"] > 1.0
     return table
 
 
@@ -415,7 +432,11 @@ def report(result: dict) -> str:
         "   measures its results between steps; alone = the same scenario with nothing",
         "   between the steps, as the bare step is timed; wall = the whole example per step,",
         "   scenario and measurements included)",
-        f"  grasp_lift_3d faster than real time: {result['grasp_lift_faster_than_real_time']}",
+        *(
+            f"  {name} faster than real time: {row['faster_than_real_time']}"
+            for name, row in result["examples"].items()
+            if "faster_than_real_time" in row
+        ),
         "",
     ]
     push = result["flex_push"]

@@ -2,16 +2,19 @@
 
 The MuJoCo model is models/gripper.xml (box pads facing each other along world x on an x-z
 gantry, servoed opening). The soft body is a 3 cm three-element cube (5 x 5 x 5 nodes) resting
-on the table under gravity. Phases: settle, descend to pad-centre height, squeeze (the opening
-closes by `squeeze` in total), grasp (the nodes touching each pad are attached to that finger's
-frame) while lifting by `lift`, hold, put down, release and open, rest.
+on the table under gravity; `shape="cylinder"` puts an upright cylinder of the same 3 cm
+diameter and height in its place (`nodes` element layers on nodes - 1 node rings: 366 nodes at
+the default 5, the size of a piece of tofu meshed for a grasp). Phases: settle, descend to
+pad-centre height, squeeze (the opening closes by `squeeze` in total), grasp (the nodes
+touching each pad are attached to that finger's frame) while lifting by `lift`, hold, put
+down, release and open, rest.
 
-Outputs of `run` (plain data): lift_mm (rise of the cube's centre of mass at the end of the
-hold), slip_mm (largest motion of the cube's centre of mass relative to the pads during the
-hold), grip_force_N (mean normal force on a pad at the end of the squeeze), residual_squeeze_mm
-(how much narrower than 3 cm the cube is across the squeezed faces at the end, mean over the
-nodes facing the pads), max_action_reaction_rel, steps, wall_s and the per-step cost split in
-ms.
+Outputs of `run` (plain data): shape, nodes, lift_mm (rise of the body's centre of mass at the
+end of the hold), slip_mm (largest motion of the body's centre of mass relative to the pads
+during the hold), grip_force_N (mean normal force on a pad at the end of the squeeze),
+residual_squeeze_mm (how much narrower than 3 cm the body is across the squeezed sides at the
+end, mean over its nodes at x = -+1.5 cm facing the pads), max_action_reaction_rel, steps,
+wall_s and the per-step cost split in ms.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import time
 
 import numpy as np
 
-from softmj import Body, Elastic, Maxwell, ThreeElement, box
+from softmj import Body, Elastic, Maxwell, Mesh, ThreeElement, box, cylinder
 from softmj.coupling import (
     CoSimulation,
     Grasp,
@@ -39,6 +42,7 @@ MATERIALS = {
     "maxwell": lambda: Maxwell(E, 1e5, NU),
     "elastic": lambda: Elastic(E, NU),
 }
+SHAPES = ("cube", "cylinder")
 PADS = ("pad_left", "pad_right")
 SQUEEZE, LIFT = 4e-3, 0.05  # [m], the default squeeze (in total) and lift
 #: Phase durations [s] with the default 2 s hold: settle, descend, squeeze, lift, hold, put
@@ -46,13 +50,23 @@ SQUEEZE, LIFT = 4e-3, 0.05  # [m], the default squeeze (in total) and lift
 PHASES = (0.1, 0.4, 0.4, 0.5, 2.0, 0.5, 0.3, 0.3)
 
 
-def build(material: str, dt: float, nodes: int = NODES) -> CoSimulation:
-    """The co-simulation: gripper.xml and the cube centred under the tool, base on z = 0."""
+def soft_mesh(shape: str, nodes: int) -> Mesh:
+    """The body's mesh, centred under the tool with its base on z = 0: a cube of nodes^3
+    nodes or an upright cylinder of `nodes` element layers on nodes - 1 node rings."""
+    if shape == "cube":
+        return box((SIZE,) * 3, (nodes,) * 3, origin=(-SIZE / 2, -SIZE / 2, 0.0))
+    if shape == "cylinder":
+        return cylinder(SIZE / 2, SIZE, n_rings=nodes - 1, n_layers=nodes)
+    raise ValueError(f"unknown shape {shape!r}; valid: {list(SHAPES)}")
+
+
+def build(material: str, dt: float, nodes: int = NODES, shape: str = "cube") -> CoSimulation:
+    """The co-simulation: gripper.xml and the body (`soft_mesh`) under the tool."""
     if material not in MATERIALS:
         raise ValueError(f"unknown material {material!r}; valid: {sorted(MATERIALS)}")
-    mesh = box((SIZE,) * 3, (nodes,) * 3, origin=(-SIZE / 2, -SIZE / 2, 0.0))
-    body = Body(mesh=mesh, material=MATERIALS[material](), density=DENSITY, name="cube")
-    spec = SoftBodySpec(name="cube", body=body)
+    mesh = soft_mesh(shape, nodes)
+    body = Body(mesh=mesh, material=MATERIALS[material](), density=DENSITY, name=shape)
+    spec = SoftBodySpec(name=shape, body=body)
     model = model_path("gripper.xml")
     return CoSimulation(model, [spec], dt=dt, contact_options={"rtol": 1e-6}, record=False)
 
@@ -93,10 +107,11 @@ def run(
     lift: float = LIFT,
     scale: float = 1.0,
     nodes: int = NODES,
+    shape: str = "cube",
 ) -> dict:
     """Run the grasp-lift and return the measurements (see the module docstring)."""
-    cosim = build(material, dt, nodes)
-    soft = cosim.soft("cube")
+    cosim = build(material, dt, nodes, shape)
+    soft = cosim.soft(shape)
     body = soft.spec.body
     masses = body.node_masses / body.node_masses.sum()
     points = body.mesh.points
@@ -119,10 +134,10 @@ def run(
         out["mismatch"] = max(out["mismatch"], action_reaction_mismatch(record))
         t = c.time
         if abs(t - squeeze_end) < 0.5 * dt:
-            forces = [abs(record.bodies["cube"].force_from(f)[0]) for f in fingers]
+            forces = [abs(record.bodies[shape].force_from(f)[0]) for f in fingers]
             out["grip"] = float(np.mean(forces))
         if hold_start - 0.5 * dt <= t <= hold_end + 0.5 * dt:
-            com = masses @ c.soft("cube").world_positions()
+            com = masses @ c.soft(shape).world_positions()
             relative = com - side.data.xpos[gantry]
             if not reference:
                 reference.append(relative)
@@ -136,6 +151,8 @@ def run(
     width = final[right, 0].mean() - final[left, 0].mean()
     return {
         "material": material,
+        "shape": shape,
+        "nodes": body.mesh.n_nodes,
         "lift_mm": 1e3 * out["lift"],
         "slip_mm": 1e3 * out["slip"],
         "grip_force_N": out["grip"],
