@@ -523,11 +523,11 @@ def test_action_reaction_and_end_of_step_conditions() -> None:
 def test_contact_correction_by_rows_or_by_a_solve_agree(monkeypatch) -> None:
     """The step adds the contact forces' effect on w from the cached response rows or, for
     many contact DOFs on a large body, by one more back-substitution: the same w (round-off)."""
-    from softmj.core.integrators import implicit
+    from softmj.core.integrators import responses
 
     runs = []
     for limit in (2**62, 0):  # always rows, always the solve
-        monkeypatch.setattr(implicit, "ROWS_COMBINED_UP_TO", limit)
+        monkeypatch.setattr(responses, "ROWS_COMBINED_UP_TO", limit)
         body = block_2d()
         sim = Simulation(body, dt=2e-3, gravity=(0.0, -G))
         contact = ObstacleContact(body, [StaticObstacle(kind="plane", friction=0.5)], margin=1e-3)

@@ -37,16 +37,16 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 import scipy.sparse as sp
 
 from softmj.core.constraints import ActiveSet
 from softmj.core.energy import StepEnergy
 from softmj.core.integrators.correction import Correction, affordable
+from softmj.core.integrators.responses import Responses
 from softmj.core.linsolve import Factorization
 from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
@@ -56,9 +56,6 @@ SERIES_BELOW = 1e-4
 #: Factorizations an integrator keeps (by dt and constraint set), with their response rows:
 #: a body returning to a constraint set it had (a grasp released) steps on at once.
 FACTORIZATIONS_KEPT = 3
-#: Largest k n (contact DOFs times body DOFs: 1 MB of rows) for which the contact correction
-#: combines cached response rows; above it a back-substitution reads less memory.
-ROWS_COMBINED_UP_TO = 2**17
 
 
 def phi1(x: np.ndarray) -> np.ndarray:
@@ -71,7 +68,8 @@ def phi1(x: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Factored:
-    """Everything fixed for one (dt, constraint set): the matrix, its partition and factor."""
+    """Everything fixed for one (dt, constraint set): the matrix, its partition and factor,
+    with the response rows solved on that factor."""
 
     key: tuple
     S: sp.csr_matrix
@@ -89,141 +87,9 @@ class _Factored:
     theta_w: np.ndarray  # tau_m d_theta,m coefficient of w in zeta_theta
     mean_zeta: np.ndarray  # phi1_m
     mean_w: np.ndarray  # tau_m (1 - phi1_m)
-    responses: _Responses = field(default_factory=lambda: _Responses())
-
-    def response_slots(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """Rows of `responses` for these DOFs, solving the ones not cached yet.
-
-        Row s of DOF d is h theta S_ff^{-1} e_d on the free DOFs and zero on constrained ones
-        (they are held): the change of w per unit force [N] on DOF d. Rows are solved once per
-        factorization, so a contact that persists costs no new solve.
-        """
-        cache = self.responses
-        if cache.slot.size == 0:
-            cache.slot = np.full(self.S.shape[0], -1, np.int64)
-        slots = cache.slot[dofs]
-        if slots.size and slots.min() < 0:
-            missing = np.unique(np.asarray(dofs)[slots < 0])
-            n = self.S.shape[0]
-            free_position = np.full(n, -1)
-            free_position[self.free] = np.arange(self.free.size)
-            rhs = np.zeros((self.free.size, missing.size))
-            on_free = free_position[missing] >= 0
-            rhs[free_position[missing[on_free]], np.flatnonzero(on_free)] = hth
-            solved = self.factor.solve(rhs) if self.free.size else rhs
-            rows = np.zeros((missing.size, n))
-            rows[:, self.free] = solved.T
-            cache.add(missing, rows)
-            slots = cache.slot[dofs]
-        return slots
-
-    def response(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """Change of w per unit force [N] on each DOF, shape (n_dofs, len(dofs))."""
-        return self.response_rows(dofs, hth).T
-
-    def response_rows(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """The response rows of these DOFs (`response` transposed), shape (len(dofs), n_dofs)."""
-        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
-        return self.responses.rows[slots]
-
-    def missing_rows(self, dofs: np.ndarray) -> int:
-        """How many of these DOFs have no response row solved yet."""
-        slot = self.responses.slot
-        return int(dofs.size if slot.size == 0 else np.count_nonzero(slot[dofs] < 0))
-
-    def add_response(self, w: np.ndarray, force: np.ndarray, hth: float) -> None:
-        """w += the change of w [m/s] under the nodal force `force` (n_dofs,) [N], in place.
-
-        From the cached rows while they are few (k n <= ROWS_COMBINED_UP_TO for the k DOFs
-        that carry a force, in cache) and all there (a contact solve asked for them), in one
-        compiled pass over `force`; otherwise by one more back-substitution, which then reads
-        less memory, or from rows solved now.
-        """
-        cache = self.responses
-        if cache.slot.size and _add_cached_rows(
-            w, cache.rows, cache.slot, force, ROWS_COMBINED_UP_TO
-        ):
-            return
-        dofs = np.flatnonzero(force)
-        if dofs.size * w.size > ROWS_COMBINED_UP_TO:
-            rhs = hth * force
-            if self.free.size:
-                w[self.free] += self.factor.solve(rhs[self.free])
-            return
-        self.response_slots(dofs, hth)  # solves the missing rows into the cache
-        _add_cached_rows(w, cache.rows, cache.slot, force, ROWS_COMBINED_UP_TO)
-
-    def delassus(self, dofs: np.ndarray, hth: float) -> np.ndarray:
-        """The block of `response` on its own DOFs, shape (len(dofs), len(dofs)), read-only:
-        kept for the next call, which a persistent contact set makes with the same DOFs."""
-        dofs = np.asarray(dofs, np.int64)
-        cache = self.responses
-        if _equal(cache.block_dofs, dofs):
-            return cache.block
-        slots = self.response_slots(dofs, hth)  # first: it may grow the rows
-        block = _block(cache.rows, slots, dofs)
-        block.setflags(write=False)
-        cache.block_dofs, cache.block = dofs.copy(), block
-        return block
+    responses: Responses
 
 
-@numba.njit(cache=True)
-def _add_cached_rows(
-    w: np.ndarray, rows: np.ndarray, slot: np.ndarray, force: np.ndarray, limit: int
-) -> bool:
-    """w += sum_d force[d] rows[slot[d]] over the DOFs d with a force, in place, if each has
-    a row (slot[d] >= 0) and their count times w.size is at most `limit`; else False,
-    leaving w as it was. Rows are added four at a time, so w is read and written once per
-    four rows (the loop is bound by reading the rows)."""
-    loaded = np.empty(force.size, np.int64)
-    count = 0
-    for d in range(force.size):
-        if force[d] != 0.0:
-            if slot[d] < 0:
-                return False
-            loaded[count] = d
-            count += 1
-    if count * w.size > limit:
-        return False
-    j = 0
-    while j + 4 <= count:
-        d0, d1, d2, d3 = loaded[j], loaded[j + 1], loaded[j + 2], loaded[j + 3]
-        f0, f1, f2, f3 = force[d0], force[d1], force[d2], force[d3]
-        r0, r1, r2, r3 = rows[slot[d0]], rows[slot[d1]], rows[slot[d2]], rows[slot[d3]]
-        for i in range(w.size):
-            w[i] += (f0 * r0[i] + f1 * r1[i]) + (f2 * r2[i] + f3 * r3[i])
-        j += 4
-    for d in loaded[j:count]:
-        f, row = force[d], rows[slot[d]]
-        for i in range(w.size):
-            w[i] += f * row[i]
-    return True
-
-
-@numba.njit(cache=True)
-def _equal(a: np.ndarray, b: np.ndarray) -> bool:
-    """True if the 1D arrays a and b hold the same values (one compiled pass, no temporary)."""
-    if a.size != b.size:
-        return False
-    for i in range(a.size):
-        if a[i] != b[i]:
-            return False
-    return True
-
-
-@numba.njit(cache=True)
-def _block(rows: np.ndarray, slots: np.ndarray, dofs: np.ndarray) -> np.ndarray:
-    """W[a, b] = rows[slots[b], dofs[a]]: the responses of these DOFs to forces on them."""
-    k = dofs.size
-    W = np.empty((k, k))
-    for b in range(k):
-        row = rows[slots[b]]
-        for a in range(k):
-            W[a, b] = row[dofs[a]]
-    return W
-
-
-@numba.njit(cache=True)
 def _baumgarte(
     u: np.ndarray,
     dofs: np.ndarray,
@@ -237,84 +103,8 @@ def _baumgarte(
     u[dofs] to the target b(t1) (`target`) shifted by the errors now and one step before."""
     scale = 1.0 / dt**2 + 2.0 * alpha / dt + alpha**2
     now, before = (2.0 / dt**2 + 2.0 * alpha / dt) / scale, (1.0 / dt**2) / scale
-    velocity = np.empty(dofs.size)
-    for i in range(dofs.size):
-        shifted = target[i] + now * error_now[i] - before * error_before[i]
-        velocity[i] = (shifted - u[dofs[i]]) / dt
-    return velocity
-
-
-@numba.njit(cache=True)
-def _prescribed(
-    w_fixed: np.ndarray,
-    fixed: np.ndarray,
-    w: np.ndarray,
-    rhs: np.ndarray,
-    free: np.ndarray,
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    data: np.ndarray,
-) -> np.ndarray:
-    """w[fixed] = w_fixed, written in place; returns the free DOFs' right-hand side rhs[free]
-    - S_free_fixed w_fixed (S_free_fixed in CSR: indptr, indices, data)."""
-    for i in range(fixed.size):
-        w[fixed[i]] = w_fixed[i]
-    out = np.empty(free.size)
-    for r in range(free.size):
-        out[r] = rhs[free[r]] - _row_times(indptr, indices, data, r, w_fixed)
-    return out
-
-
-@numba.njit(cache=True)
-def _reactions(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    data: np.ndarray,
-    w: np.ndarray,
-    rhs: np.ndarray,
-    fixed: np.ndarray,
-    hth: float,
-) -> np.ndarray:
-    """The multipliers of the prescribed DOFs, (S_fixed_rows w - rhs[fixed]) / hth, with
-    S_fixed_rows in CSR (indptr, indices, data)."""
-    out = np.empty(fixed.size)
-    for r in range(fixed.size):
-        out[r] = (_row_times(indptr, indices, data, r, w) - rhs[fixed[r]]) / hth
-    return out
-
-
-@numba.njit(cache=True)
-def _row_times(
-    indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, r: int, x: np.ndarray
-) -> float:
-    """Row r of a CSR matrix (indptr, indices, data) times x, summed in the row's order."""
-    total = 0.0
-    for j in range(indptr[r], indptr[r + 1]):
-        total += data[j] * x[indices[j]]
-    return total
-
-
-@dataclass
-class _Responses:
-    """Response rows of one factorization, stored one after the other, with a DOF -> row map
-    (-1 where not solved yet), and the last Delassus block with its DOFs."""
-
-    rows: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    slot: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    used: int = 0
-    block_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    block: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-    def add(self, dofs: np.ndarray, rows: np.ndarray) -> None:
-        used, count = self.used, len(dofs)
-        if used + count > self.rows.shape[0]:
-            grown = np.zeros((max(2 * self.rows.shape[0], used + count), rows.shape[1]))
-            if used:
-                grown[:used] = self.rows[:used]
-            self.rows = grown
-        self.rows[used : used + count] = rows
-        self.slot[dofs] = np.arange(used, used + count)
-        self.used = used + count
+    shifted = target + now * error_now - before * error_before
+    return (shifted - u[dofs]) / dt
 
 
 _NO_POSITIONS = np.zeros(0, np.int64)
@@ -340,7 +130,8 @@ class StepContext(NamedTuple):
         state: the state at t0.
         w_free: the step's mean velocity without contact forces [m/s], shape (n_dofs,).
         response: `response(dofs)` -> (n_dofs, k) change of w per unit contact force [N] on
-            each of those DOFs (forces act at the theta point of the step).
+            each of those DOFs (forces act at the theta point of the step): the columns of
+            the factorization's `Responses`, corrected for the DOFs a correction holds.
         delassus: `delassus(dofs)` -> (k, k), the rows of `response(dofs)` at those DOFs
             (what a contact solver needs, without gathering full columns).
         factorization: the number of what the responses come from (a factorization, with
@@ -447,17 +238,14 @@ class Implicit:
             if factored.key[0] != dt or factored.key[2:] != key[2:] or not base_names <= names:
                 continue
             held = _positions(active, names - base_names)
-            n_missing = factored.missing_rows(active.dofs[held])
+            n_missing = factored.responses.missing(active.dofs[held])
             fits = affordable(held.size, n_missing, factored.free.size, problem.body.dim)
             if fits and (best is None or held.size < best[0]):
                 best = (held.size, factored, held)
         if best is None:
             return None
         _, factored, held = best
-        hth = dt * self.theta
-        correction = Correction.make(
-            active.dofs[held], lambda dofs: factored.response_rows(dofs, hth)
-        )
+        correction = Correction.make(active.dofs[held], factored.responses.rows)
         base = _positions(active, set(factored.key[1]))
         plan = _new_plan(key, factored, correction, base, held)
         self._corrected[key] = plan
@@ -465,7 +253,7 @@ class Implicit:
 
     def _factorize(self, problem: Problem, dt: float, active: ActiveSet, key: tuple) -> _Factored:
         """S for this dt and constraint set, partitioned and factored (with no response
-        rows solved yet)."""
+        row solved yet)."""
         body, theta = problem.body, self.theta
         taus = body.mode_taus
         x = dt / taus if taus.size else np.zeros(0)
@@ -509,6 +297,7 @@ class Implicit:
             theta_w,
             mean_zeta,
             mean_w,
+            Responses(factor, free, body.n_dofs, dt * theta),
         )
 
     def step(
@@ -566,17 +355,9 @@ class Implicit:
             )
             errors = active.split(error_now)
         if fac.fixed.size:
-            rhs_free = _prescribed(
-                target[plan.base],
-                fac.fixed,
-                w,
-                rhs,
-                fac.free,
-                fac.S_free_fixed.indptr,
-                fac.S_free_fixed.indices,
-                fac.S_free_fixed.data,
-            )
-            w[fac.free] = fac.factor.solve(rhs_free)
+            w_fixed = target[plan.base]
+            w[fac.fixed] = w_fixed
+            w[fac.free] = fac.factor.solve(rhs[fac.free] - fac.S_free_fixed @ w_fixed)
         else:
             w[:] = fac.factor.solve(rhs)
         held_force = _NO_TARGETS
@@ -593,16 +374,15 @@ class Implicit:
                     f"body {body.name!r} needs {w.shape}"
                 )
             if correction is None:
-                fac.add_response(w, contact_force, hth)
+                fac.responses.add_to(w, contact_force)
             else:
                 change = correction.released_forces(contact_force)
                 held_force = held_force + change
-                fac.add_response(w, contact_force, hth)
+                fac.responses.add_to(w, contact_force)
                 correction.add_held(w, change)
         reactions = np.empty(active.dofs.size)
         if fac.fixed.size:
-            rows = fac.S_fixed_rows
-            eliminated = _reactions(rows.indptr, rows.indices, rows.data, w, rhs, fac.fixed, hth)
+            eliminated = (fac.S_fixed_rows @ w - rhs[fac.fixed]) / hth
             if contact_force is not None:
                 eliminated -= contact_force[fac.fixed]
             reactions[plan.base] = eliminated
@@ -622,15 +402,16 @@ class Implicit:
     def _context(self, state: State, dt: float, w_free: np.ndarray, plan: _Plan) -> StepContext:
         """The contact solver's view of this step: the response of the plan's factorization,
         corrected for the DOFs its correction holds."""
-        fac, correction, hth = plan.factored, plan.correction, dt * self.theta
+        responses, correction = plan.factored.responses, plan.correction
+        if correction is None:
+            response, delassus = responses.columns, responses.delassus
+        else:
 
-        def response(dofs: np.ndarray) -> np.ndarray:
-            base = fac.response(dofs, hth)
-            return base if correction is None else correction.response(base, dofs)
+            def response(dofs: np.ndarray) -> np.ndarray:
+                return correction.response(responses.columns(dofs), dofs)
 
-        def delassus(dofs: np.ndarray) -> np.ndarray:
-            base = fac.delassus(dofs, hth)
-            return base if correction is None else correction.delassus(base, dofs)
+            def delassus(dofs: np.ndarray) -> np.ndarray:
+                return correction.delassus(responses.delassus(dofs), dofs)
 
         return StepContext(state.t, dt, self.theta, state, w_free, response, delassus, plan.serial)
 
