@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from softmj.errors import ContactError
@@ -37,19 +36,13 @@ def rotation_about(axis: object, angle: float) -> np.ndarray:
     return rodrigues(a / norm, float(angle))
 
 
-@numba.njit(cache=True)
 def rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
     """I + sin(angle) K + (1 - cos(angle)) K K, K the cross-product matrix of the unit
-    `axis` (3,): the rotation by `angle` [rad] about it (unchecked, for compiled callers)."""
-    x, y, z = axis[0], axis[1], axis[2]
+    `axis` (3,): the rotation (3, 3) by `angle` [rad] about it (unchecked)."""
+    x, y, z = axis
     K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    s, c = math.sin(angle), 1.0 - math.cos(angle)
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            square = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
-            out[i, j] = (1.0 if i == j else 0.0) + s * K[i, j] + c * square
-    return out
+    square = K[:, :1] * K[0] + K[:, 1:2] * K[1] + K[:, 2:] * K[2]  # K K, summed in order
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * square
 
 
 @dataclass(frozen=True, kw_only=True)

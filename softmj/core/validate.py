@@ -1,11 +1,10 @@
 """Small checks shared by the core: finite arrays and positive scalars, with named errors, and
-the one-pass magnitude the per-step divergence checks use."""
+the magnitude the per-step divergence checks use."""
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from softmj.errors import SoftMJError
@@ -39,13 +38,10 @@ def positive(value: float, name: str, error: type[SoftMJError], allow_zero: bool
     return number
 
 
-@numba.njit(cache=True)
 def largest_magnitude(values: np.ndarray) -> float:
-    """max |v| over the entries of a float array in one pass (0 for an empty one), NaN if an
-    entry is NaN or inf: the divergence checks of every step."""
-    largest = 0.0
-    for v in values.flat:
-        if not math.isfinite(v):
-            return math.nan
-        largest = max(largest, abs(v))
-    return largest
+    """max |v| over the entries of a float array (0 for an empty one), NaN if an entry is NaN
+    or inf: the divergence checks of every step."""
+    if values.size == 0:
+        return 0.0
+    largest = max(float(values.max()), -float(values.min()))  # a NaN entry gives NaN
+    return largest if math.isfinite(largest) else math.nan

@@ -10,20 +10,18 @@ with the finger pose predicted from its pose and velocity at the start of the co
 t_n: p_f(t) = p_n + v_n (t - t_n), R_f(t) = exp([w_n] (t - t_n)) R_n.
 
 All grasps of one soft body (one per pad geom, `Grasp`) are one moving constraint of its
-core (`Grip`, a row block of A): the integrator asks for the targets twice a step, and one
-compiled call gives every held node's. Its multipliers are the grasp forces on the body; their
-exact opposite goes to each node's finger body. A grasp or release remakes the grip under a
-new name, so the held nodes start it without the Baumgarte history of the grip before (the
-discrete law takes no error rate for that one step).
+core (`Grip`, a row block of A): the integrator asks for the targets twice a step, and a few
+array operations give every held node's. Its multipliers are the grasp forces on the body;
+their exact opposite goes to each node's finger body. A grasp or release remakes the grip
+under a new name, so the held nodes start it without the Baumgarte history of the grip before
+(the discrete law takes no error rate for that one step).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from softmj.core.constraints import Constraint, FunctionPath
@@ -111,7 +109,6 @@ class Grip:
         )
 
 
-@numba.njit(cache=True)
 def _anchored(
     h: float,
     position: np.ndarray,
@@ -129,32 +126,13 @@ def _anchored(
     velocities, (f, 3) and (f, 3, 3) (predicted: position + h linear, exp([angular] h)
     rotation): to_core(position_h + rotation_h q) - rest, with to_core(X) = (X - origin) @
     frame (Placement.to_body)."""
-    f = position.shape[0]
-    moved, turned = np.empty((f, 3)), np.empty((f, 3, 3))
-    for g in range(f):
-        for r in range(3):
-            moved[g, r] = position[g, r] + h * linear[g, r] - origin[r]
-        w = angular[g]
-        rate = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-        if rate > 0.0:
-            turned[g] = rodrigues(w / rate, rate * h) @ np.ascontiguousarray(rotation[g])
-        else:
-            turned[g] = rotation[g]
-    k, dim = rest.shape
-    out = np.empty((k, dim))
-    world = np.empty(3)
-    for i in range(k):
-        g = slots[i]
-        for r in range(3):
-            world[r] = moved[g, r]
-            for q in range(3):
-                world[r] += turned[g, r, q] * anchors[i, q]
-        for j in range(dim):
-            x = 0.0
-            for r in range(3):
-                x += world[r] * frame[r, j]
-            out[i, j] = x - rest[i, j]
-    return out
+    moved = position + h * linear - origin
+    turned = rotation.copy()
+    rates = np.sqrt((angular * angular).sum(axis=1))
+    for g in np.flatnonzero(rates > 0.0):
+        turned[g] = rodrigues(angular[g] / rates[g], rates[g] * h) @ rotation[g]
+    world = np.einsum("kij,kj->ki", turned[slots], anchors) + moved[slots]
+    return world @ frame - rest
 
 
 def anchor(
