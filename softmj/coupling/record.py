@@ -7,8 +7,7 @@ to it), plus the total wrench written to each MuJoCo body. `Timings` splits the 
 
 A BodyStep keeps the step's forces as the soft step produced them (core frame, per
 candidate) with the wrench each MuJoCo body received; its world-frame arrays are computed
-when first read, in one compiled pass. A step nobody inspects then costs only the wrenches
-MuJoCo needs.
+when first read. A step nobody inspects then costs only the wrenches MuJoCo needs.
 """
 
 from __future__ import annotations
@@ -16,30 +15,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 
-import numba
 import numpy as np
 
 from softmj.core.contact import ContactSet
 from softmj.coupling.detect import GeomTable
 
 
-@numba.njit(cache=True)
 def carrying(forces: np.ndarray) -> np.ndarray:
     """Indices of the rows of `forces` (c, dim) with a nonzero component: the contacts that
     carry a force."""
-    c, dim = forces.shape
-    keep = np.empty(c, np.int64)
-    m = 0
-    for i in range(c):
-        for j in range(dim):
-            if forces[i, j] != 0.0:
-                keep[m] = i
-                m += 1
-                break
-    return keep[:m]
+    return np.flatnonzero((forces != 0.0).any(axis=1))
 
 
-@numba.njit(cache=True)
 def to_world(
     nodes: np.ndarray,
     forces: np.ndarray,
@@ -50,22 +37,29 @@ def to_world(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (rest + u mapped as Placement.to_world: origin + frame x) of these nodes and
     their forces (frame f), both (m, 3)."""
-    dim = frame.shape[1]
-    points, world = np.empty((nodes.size, 3)), np.empty((nodes.size, 3))
-    for q in range(nodes.size):
-        n = nodes[q]
-        for r in range(3):
-            p = 0.0
-            f = 0.0
-            for j in range(dim):
-                p += frame[r, j] * (rest[n, j] + u[n * dim + j])
-                f += frame[r, j] * forces[q, j]
-            points[q, r] = origin[r] + p
-            world[q, r] = f
-    return points, world
+    positions = rest[nodes] + u.reshape(rest.shape)[nodes]
+    return origin + positions @ frame.T, forces @ frame.T
 
 
-@numba.njit(cache=True)
+def add_wrenches(
+    wrenches: np.ndarray,
+    forces: np.ndarray,
+    points: np.ndarray,
+    owners: np.ndarray,
+    centres: np.ndarray,
+) -> None:
+    """wrenches[b] += [f_i, (p_i - centres[b]) x f_i] (nbody, 6) for each force f_i (m, 3)
+    at p_i (m, 3) with owners[i] = b, in place (the cross products written out by components:
+    np.cross's overhead was most of the cost)."""
+    arms = points - centres[owners]
+    torques = arms[:, _NEXT] * forces[:, _AFTER] - arms[:, _AFTER] * forces[:, _NEXT]
+    np.add.at(wrenches, owners, np.concatenate([forces, torques], axis=1))
+
+
+#: Components i + 1 and i + 2 (mod 3): (a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def _contacts_in_world(forces, nodes, slots, ids, bodies, rest, u, frame, origin):
     """The contacts that carry a force: nodes, geom ids, body ids, world points and forces."""
     keep = carrying(forces)
@@ -241,9 +235,8 @@ def action_reaction_mismatch(record: StepRecord) -> float:
     against minus the sum of all xfrc_applied forces. Each term is
     |received + applied| / |received| (absolute [N] when nothing was received).
 
-    Computed in numpy, independently of the exchange's compiled wrench pass, with the cross
-    products written out by components (np.cross's overhead was most of the cost, and the
-    examples check every step).
+    Recomputed from the record's world-frame views, not from the wrenches the exchange kept
+    (`BodyStep.received`).
     """
     if record.xfrc is None or record.xipos is None:
         return 0.0
@@ -253,18 +246,12 @@ def action_reaction_mismatch(record: StepRecord) -> float:
         points = np.concatenate([step.contact_points, step.grasp_points])
         forces = np.concatenate([step.contact_forces, step.grasp_forces])
         owners = np.concatenate([step.contact_bodies, step.grasp_bodies]).astype(np.int64)
-        arms = points - record.xipos[owners]
-        torques = arms[:, _NEXT] * forces[:, _AFTER] - arms[:, _AFTER] * forces[:, _NEXT]
-        np.add.at(received, owners, np.concatenate([forces, torques], axis=1))
+        add_wrenches(received, forces, points, owners, record.xipos)
         total += step.contact_total + step.grasp_forces.sum(axis=0)
     touched = (received != 0.0).any(axis=1) | (record.xfrc != 0.0).any(axis=1)
     rows = _relative(received[touched], record.xfrc[touched])
     overall = _relative(total[None, :], record.xfrc[None, :, :3].sum(axis=1))
     return float(max(rows.max(initial=0.0), overall[0]))
-
-
-#: Components i + 1 and i + 2 (mod 3): (a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}.
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def _relative(received: np.ndarray, applied: np.ndarray) -> np.ndarray:
