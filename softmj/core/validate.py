@@ -43,5 +43,5 @@ def largest_magnitude(values: np.ndarray) -> float:
     or inf: the divergence checks of every step."""
     if values.size == 0:
         return 0.0
-    largest = max(float(values.max()), -float(values.min()))  # a NaN entry gives NaN
+    largest = float(np.abs(values).max())  # NaN if an entry is
     return largest if math.isfinite(largest) else math.nan

@@ -127,11 +127,14 @@ def _anchored(
     rotation): to_core(position_h + rotation_h q) - rest, with to_core(X) = (X - origin) @
     frame (Placement.to_body)."""
     moved = position + h * linear - origin
-    turned = rotation.copy()
+    turned = rotation
     rates = np.sqrt((angular * angular).sum(axis=1))
-    for g in np.flatnonzero(rates > 0.0):
-        turned[g] = rodrigues(angular[g] / rates[g], rates[g] * h) @ rotation[g]
-    world = np.einsum("kij,kj->ki", turned[slots], anchors) + moved[slots]
+    if rates.any():
+        turned = rotation.copy()
+        for g in np.flatnonzero(rates):
+            turned[g] = rodrigues(angular[g] / rates[g], rates[g] * h) @ rotation[g]
+    # every anchor turned by every finger (f is a few), then each by its own
+    world = (anchors @ turned.transpose(0, 2, 1))[slots, np.arange(slots.size)] + moved[slots]
     return world @ frame - rest
 
 

@@ -26,7 +26,8 @@ ROWS_COMBINED_UP_TO = 2**17
 
 
 class Responses:
-    """The rows of R (module docstring) of one factorization, solved when first asked for.
+    """The rows of R (module docstring) of one factorization, solved when first asked for
+    and kept with the last Delassus block; valid only while that factorization is the step's.
 
     Args:
         factor: the factorization of S_ff.
@@ -65,7 +66,9 @@ class Responses:
         if np.array_equal(self._block_dofs, dofs):
             return self._block
         slots = self._slots(dofs)  # first: it may grow the rows
-        block = np.ascontiguousarray(self._rows[np.ix_(slots, dofs)].T)
+        # the rows' entries at the DOFs, gathered row by row, then transposed: W[a, b] is
+        # the response of DOF a to a force on DOF b
+        block = np.ascontiguousarray(self._rows.take(slots[:, None] * self.n_dofs + dofs).T)
         block.setflags(write=False)
         self._block_dofs, self._block = dofs.copy(), block
         return block
