@@ -27,7 +27,7 @@ ROWS_COMBINED_UP_TO = 2**17
 
 class Responses:
     """The rows of R (module docstring) of one factorization, solved when first asked for
-    and kept with the last Delassus block; valid only while that factorization is the step's.
+    and kept with the last Delassus block; valid for that factorization only.
 
     Args:
         factor: the factorization of S_ff.
