@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from softmj.core.contact import ContactSet
-from softmj.coupling.record import BodyStep, add_wrenches, carrying, to_world
+from softmj.coupling.record import BodyStep, carrying, to_world, wrenches
 from softmj.coupling.soft_body import SoftBody
 from softmj.errors import DivergenceError
 
@@ -53,10 +53,8 @@ def body_step(
         np.concatenate([forces[keep], multipliers]),
         *body,
     )
-    nbody = xipos.shape[0]
-    received = np.zeros((nbody, 6))
-    add_wrenches(received, world, points, owners, xipos)
-    counts = np.bincount(owners, minlength=nbody)
+    received = wrenches(world, points, owners, xipos)
+    counts = np.bincount(owners, minlength=xipos.shape[0])
     u = state.u if record_state else None
     return BodyStep(candidates, forces, table, body, grasps, nodal, received, counts, u)
 

@@ -41,23 +41,26 @@ def to_world(
     return origin + positions @ frame.T, forces @ frame.T
 
 
-def add_wrenches(
-    wrenches: np.ndarray,
-    forces: np.ndarray,
-    points: np.ndarray,
-    owners: np.ndarray,
-    centres: np.ndarray,
-) -> None:
-    """wrenches[b] += [f_i, (p_i - centres[b]) x f_i] (nbody, 6) for each force f_i (m, 3)
-    at p_i (m, 3) with owners[i] = b, in place (the cross products written out by components:
-    np.cross's overhead was most of the cost)."""
+def wrenches(
+    forces: np.ndarray, points: np.ndarray, owners: np.ndarray, centres: np.ndarray
+) -> np.ndarray:
+    """Per body b, [sum f_i, sum (p_i - centres[b]) x f_i] over the forces f_i (m, 3) at p_i
+    (m, 3) with owners[i] = b, shape (len(centres), 6), summed in the forces' order (the cross
+    products written out by components: np.cross's overhead was most of the cost)."""
     arms = points - centres[owners]
     torques = arms[:, _NEXT] * forces[:, _AFTER] - arms[:, _AFTER] * forces[:, _NEXT]
-    np.add.at(wrenches, owners, np.concatenate([forces, torques], axis=1))
+    entries = (owners[:, None] * 6 + _SIX).ravel()  # where each force's 6 numbers go
+    summed = np.bincount(
+        entries,
+        weights=np.concatenate([forces, torques], axis=1).ravel(),
+        minlength=6 * len(centres),
+    )
+    return summed.reshape(-1, 6)
 
 
 #: Components i + 1 and i + 2 (mod 3): (a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}.
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+_SIX = np.arange(6)
 
 
 def _contacts_in_world(forces, nodes, slots, ids, bodies, rest, u, frame, origin):
@@ -246,7 +249,7 @@ def action_reaction_mismatch(record: StepRecord) -> float:
         points = np.concatenate([step.contact_points, step.grasp_points])
         forces = np.concatenate([step.contact_forces, step.grasp_forces])
         owners = np.concatenate([step.contact_bodies, step.grasp_bodies]).astype(np.int64)
-        add_wrenches(received, forces, points, owners, record.xipos)
+        received += wrenches(forces, points, owners, record.xipos)
         total += step.contact_total + step.grasp_forces.sum(axis=0)
     touched = (received != 0.0).any(axis=1) | (record.xfrc != 0.0).any(axis=1)
     rows = _relative(received[touched], record.xfrc[touched])
