@@ -218,7 +218,7 @@ class SoftBody:
 
     def check_free(self, context: StepContext) -> None:
         """DivergenceError if the step's free velocity is already not finite or runs away
-        (checked before the contact solve, which would overflow on it): one compiled pass
+        (checked before the contact solve, which would overflow on it): one reduction
         and a comparison while it does not (every contact step)."""
         if largest_magnitude(context.w_free) * context.dt <= self.sim.runaway:
             return
