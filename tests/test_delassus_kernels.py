@@ -1,11 +1,16 @@
-"""The compiled Delassus kernels (softmj.core.delassus) on small random contact problems."""
+"""The contact solve (softmj.core.delassus, softmj.core.dense) on small random contact problems,
+and its compiled kernels (softmj.core.contact_kernels) against their plain twins
+(softmj.core.contact_law's numpy functions; the PGS sweep's Python source), to round-off, on
+random problems with contacts separated, sticking and sliding, in 2D and 3D, with and
+without several contacts on a node."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg
 
+from softmj.core import contact_kernels as kernels
+from softmj.core import contact_law as law
 from softmj.core import delassus, dense
 from softmj.core.delassus import Delassus, contact_frames, local_delassus, newton, solve
 
@@ -61,9 +66,9 @@ def test_local_delassus_is_the_operator_in_the_contact_frames(d: int) -> None:
 @pytest.mark.parametrize("d", [2, 3])
 def test_kept_local_operator_is_the_operator_made_afresh_to_the_bit(d: int) -> None:
     """The operator a solver keeps between solves of the same block (`_local_operator`):
-    unchanged, after two contacts' normals moved (their rows and columns made anew), after
-    most moved, and for another block, it is `local_delassus` of `contact_frames` made
-    afresh, bit for bit."""
+    unchanged, after two contacts' normals moved, and for another block, it is
+    `local_delassus` of `contact_frames` made afresh, bit for bit; kept (the same arrays)
+    only for the same block and normals."""
     rng = np.random.default_rng(40 + d)
     c = 12
     B = rng.standard_normal((c * d, c * d))
@@ -73,19 +78,21 @@ def test_kept_local_operator_is_the_operator_made_afresh_to_the_bit(d: int) -> N
         n = rng.standard_normal((c, d))
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
-    local = delassus.local_memo(2 * c * d)
+    local = delassus.LocalMemo()
     normal = normals()
+    last = None
     for block, kept, change in (
         (W, False, 0),
         (W, True, 0),
         (W, True, 2),
-        (W, True, 9),
         (other, False, 0),
     ):
         normal = normal.copy()
         moved = rng.choice(c, change, replace=False)
         normal[moved] = normals()[moved]
         frames, Wl = delassus._local_operator(block, normal, kept, local)
+        assert (Wl is last) == (kept and change == 0)
+        last = Wl
         expected_frames = contact_frames(normal)
         np.testing.assert_array_equal(frames, expected_frames)
         np.testing.assert_array_equal(Wl, local_delassus(block, expected_frames))
@@ -167,24 +174,24 @@ def test_singular_newton_matrix_falls_back_to_pgs() -> None:
     np.testing.assert_allclose(local.velocity(p)[:, 0], 0.0, atol=1e-15)
 
 
-def test_eigen2_and_disk_minimizer() -> None:
-    """dlaev2 on 2 x 2 blocks matches eigh, and the disk minimizer meets its optimality
-    conditions (on the circle, (diag(l) + g I) x = -c with g >= 0)."""
+def test_sweep_constants_are_the_tangential_blocks_eigenpairs_and_floored_inverse() -> None:
+    """Per contact: the coupling of the tangential rows to the normal force, the tangential
+    block (upper triangle), the eigenpairs of its symmetric part (checked against it) and the
+    inverse of that part with its eigenvalues floored (checked with np.linalg.inv)."""
     rng = np.random.default_rng(4)
-    for scale in (1.0, 1e-8, 1e6):
-        a, b, c = scale * rng.standard_normal(3)
-        l1, l2, c1, s1 = delassus._eigen2(a, b, c)
-        S = np.array([[a, b], [b, c]])
-        np.testing.assert_allclose(sorted([l1, l2]), np.linalg.eigvalsh(S), atol=1e-15 * scale)
-        np.testing.assert_allclose(S @ [c1, s1], l1 * np.array([c1, s1]), atol=1e-14 * scale)
-        lam = np.abs([a, c]) + 1e-3 * scale
-        linear = scale * rng.standard_normal(2)
-        radius = 0.1 * np.linalg.norm(linear / lam)  # the free minimizer -linear/lam is outside
-        x = np.array(delassus._disk_minimizer(lam[0], lam[1], linear[0], linear[1], radius))
-        np.testing.assert_allclose(np.linalg.norm(x), radius, rtol=1e-14)
-        multiplier = -(linear + lam * x) / x
-        np.testing.assert_allclose(multiplier[0], multiplier[1], rtol=1e-9)
-        assert multiplier[0] > 0.0
+    local = random_problem(rng, 3, 9)
+    constants = delassus.sweep_constants(local.Wl, 3, local.floor)
+    for i, con in enumerate(constants):
+        s = 3 * i
+        block = local.Wl[s + 1 : s + 3, s + 1 : s + 3]
+        symmetric = 0.5 * (block + block.T)
+        np.testing.assert_array_equal(con[[0, 1]], local.Wl[[s + 1, s + 2], s])
+        np.testing.assert_array_equal(con[[5, 6, 7]], block[[0, 0, 1], [0, 1, 1]])
+        vectors = np.array([[con[10], con[11]], [con[12], con[13]]])
+        np.testing.assert_allclose(symmetric @ vectors, vectors * con[[8, 9]], atol=1e-14)
+        np.testing.assert_allclose(vectors.T @ vectors, np.eye(2), atol=1e-15)
+        inverse = np.linalg.inv(symmetric)
+        np.testing.assert_allclose(con[[2, 3, 4]], inverse[[0, 0, 1], [0, 1, 1]], rtol=1e-12)
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -263,8 +270,8 @@ def test_pgs_sweep_solves_a_decoupled_contact() -> None:
     for mu, sticks in ((10.0, True), (0.1, False)):
         local = Delassus(Wl, y0, np.zeros(1), np.array([mu]), False)
         p, y = np.zeros((1, 3)), y0.copy()
-        constants = delassus._sweep_constants(Wl, 3, local.floor)
-        delassus._pgs_sweep(
+        constants = delassus.sweep_constants(Wl, 3, local.floor)
+        kernels.pgs_sweep(
             np.ascontiguousarray(Wl.T), local.rate, local.mu, local.wnn, constants, p, y
         )
         np.testing.assert_allclose(y, local.velocity(p), atol=1e-15)
@@ -298,7 +305,7 @@ def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first() -> 
 
 
 def _solved(A: np.ndarray, b: np.ndarray, symmetric: bool, key: np.ndarray, memo) -> np.ndarray:
-    """`_memo_solve` on copies (A in C order, as the Newton step builds it)."""
+    """`solve_on_memo` on a copy of b."""
     x = b.copy()
     assert dense.solve_on_memo(np.ascontiguousarray(A), x, symmetric, key, memo)
     return x
@@ -321,12 +328,12 @@ def test_newton_solves_factor_anew_with_cholesky_or_lu_and_match_numpy() -> None
             (indefinite, True, dense.LU),
             (unsymmetric, False, dense.LU),
         ):
-            memo = dense.factor_memo(m + 3)  # room to spare, as a contact solver keeps it
+            memo = dense.factor_memo()
             kept = A.copy()
             x = _solved(A, b, symmetric, key, memo)
             np.testing.assert_allclose(x, np.linalg.solve(kept, b), rtol=1e-10, atol=1e-12)
             np.testing.assert_array_equal(A, kept)
-            assert (memo.size[0], memo.kind[0], memo.factored[0]) == (m, kind, 1)
+            assert (memo.size, memo.kind, memo.factored) == (m, kind, 1)
 
 
 def _factored_spd(m: int, seed: int):
@@ -337,7 +344,7 @@ def _factored_spd(m: int, seed: int):
     A = B @ B.T + m * np.eye(m)
     b = rng.standard_normal(m)
     key = np.arange(m, dtype=np.int64)
-    memo = dense.factor_memo(m)
+    memo = dense.factor_memo()
     _solved(A, b, True, key, memo)
     return A, b, key, memo, rng.standard_normal((m, m))
 
@@ -354,19 +361,24 @@ def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -
     """A factor kept for the same key serves the same matrix (exact to round-off) and a
     matrix moved a little (iterative refinement to a backward error below 1e-13) without
     being factored again; a matrix moved far, or another key, is factored anew. Checked
-    against np.linalg.solve, and by the memo's counts of refined solves and factorizations."""
-    m = 40
+    against np.linalg.solve, and by the memo's counts of refined solves and factorizations.
+    Below LAGGED_MIN_UNKNOWNS unknowns every matrix is factored anew."""
+    small = dense.LAGGED_MIN_UNKNOWNS - 1
+    A, b, key, memo, _ = _factored_spd(small, seed=5)
+    _assert_solved_to_backward_error(A, b, _solved(A, b, True, key, memo))
+    assert (memo.refined, memo.factored) == (0, 2)
+    m = dense.LAGGED_MIN_UNKNOWNS + 32
     A, b, key, memo, E = _factored_spd(m, seed=5)
     for refined, moved in enumerate((A, A + 1e-8 * (E + E.T), A + 1e-3 * (E + E.T)), 1):
         _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
-        assert (memo.refined[0], memo.factored[0]) == (refined, 1)  # refined on the old
+        assert (memo.refined, memo.factored) == (refined, 1)  # refined on the old
     far = A + 0.5 * m * np.eye(m)
     np.testing.assert_allclose(_solved(far, b, True, key, memo), np.linalg.solve(far, b))
-    assert (memo.refined[0], memo.factored[0]) == (3, 2)  # factored anew
+    assert (memo.refined, memo.factored) == (3, 2)  # factored anew
     other = key[::-1].copy()
     np.testing.assert_allclose(_solved(far, b, True, other, memo), np.linalg.solve(far, b))
-    assert (memo.refined[0], memo.factored[0]) == (3, 3)
-    np.testing.assert_array_equal(memo.key[:m], other)  # the new factor is kept for its key
+    assert (memo.refined, memo.factored) == (3, 3)
+    np.testing.assert_array_equal(memo.key, other)  # the new factor is kept for its key
 
 
 def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_new_one() -> None:
@@ -374,15 +386,15 @@ def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_ne
     rate, the spectral radius of I - A0^-1 A, computed with numpy) is still solved on the
     kept factor when the corrections this takes are fewer than m / 8 (cheaper than factoring
     anew), to the same backward error; one moved past LAGGED_RATE is factored anew."""
-    m = 96
+    m = 192
     A, b, key, memo, E = _factored_spd(m, seed=11)
-    for scale, refined in ((0.6, True), (6.0, False)):
+    for scale, refined in ((1.2, True), (6.0, False)):
         moved = A + scale * (E + E.T)
         rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
         assert (0.1 < rate < dense.LAGGED_RATE) if refined else rate > dense.LAGGED_RATE
-        factored = memo.factored[0]
+        factored = memo.factored
         _assert_solved_to_backward_error(moved, b, _solved(moved, b, True, key, memo))
-        assert memo.factored[0] == factored + (not refined)
+        assert memo.factored == factored + (not refined)
 
 
 def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> None:
@@ -390,27 +402,127 @@ def test_newton_solve_of_a_singular_matrix_reports_it_and_keeps_no_factor() -> N
     right-hand side untouched and no factor kept (the next solve factors afresh)."""
     A = np.ones((3, 3))
     b = np.array([1.0, 2.0, 3.0])
-    memo = dense.factor_memo(3)
+    memo = dense.factor_memo()
     x = b.copy()
     assert not dense.solve_on_memo(A, x, True, np.arange(3, dtype=np.int64), memo)
     np.testing.assert_array_equal(x, b)
-    assert memo.kind[0] == dense.NO_FACTOR
+    assert memo.kind == dense.NO_FACTOR
 
 
-@pytest.mark.parametrize("m", [1, 5, 33, 150])
-def test_lu_is_lapack_dgetrf_factor_and_row_swaps(m: int) -> None:
-    """`_lu` gives scipy.linalg.lu_factor's (LAPACK dgetrf's) factor to round-off and the
-    same row swaps, on a matrix whose pivoting swaps rows, from a C-order matrix; a
-    singular matrix is reported."""
-    rng = np.random.default_rng(70 + m)
-    A = rng.standard_normal((m, m))
-    expected, expected_pivots = scipy.linalg.lu_factor(A)
-    pivots = np.empty(m, np.int64)
-    factor, regular = dense._lu(A, pivots, dense.DGETRF)
-    assert regular
-    np.testing.assert_array_equal(pivots, expected_pivots)
-    np.testing.assert_allclose(factor, expected, rtol=1e-12, atol=1e-13)
-    A[:, 0] = 0.0
-    assert not dense._lu(A, pivots, dense.DGETRF)[1]
-    if m > 1:
-        assert (pivots != np.arange(m)).any()
+CASES = [(d, twice) for d in (2, 3) for twice in (0, 3)]
+
+
+def random_state(rng: np.random.Generator, local: delassus.Delassus) -> tuple:
+    """Random forces (some outside their cones, some separated with a force) and their
+    velocities."""
+    p = rng.standard_normal(local.shape)
+    p[rng.random(local.shape[0]) < 0.2] = 0.0
+    return p, local.velocity(p)
+
+
+def law_arguments(local: delassus.Delassus, p: np.ndarray, y: np.ndarray) -> tuple:
+    return p, y, local.rate, local.mu, local.wnn, local.alpha
+
+
+@pytest.mark.parametrize(("d", "twice"), CASES)
+def test_statuses_residual_and_projection_kernels_are_their_numpy_twins(d: int, twice: int) -> None:
+    """The same statuses (every one met), residuals to round-off, the same projection."""
+    rng = np.random.default_rng(80 + 10 * d + twice)
+    seen = np.zeros(3, int)
+    for _ in range(5):
+        local = random_problem(rng, d, 24, twice)
+        p, y = random_state(rng, local)
+        arguments = law_arguments(local, p, y)
+        status = kernels.statuses(*arguments)
+        np.testing.assert_array_equal(status, law.statuses(*arguments))
+        seen += np.bincount(status, minlength=3)
+        np.testing.assert_allclose(
+            kernels.residual(*arguments), law.residual(*arguments), rtol=1e-14, atol=1e-300
+        )
+        compiled, plain = p.copy(), p.copy()
+        assert kernels.project(compiled, local.mu) == law.project(plain, local.mu)
+        np.testing.assert_allclose(compiled, plain, rtol=1e-15, atol=0.0)
+    assert (seen >= 10).all(), seen
+
+
+@pytest.mark.parametrize(("d", "twice"), CASES)
+@pytest.mark.parametrize("redundant", [False, True])
+def test_newton_system_and_update_kernels_are_their_numpy_twins(
+    d: int, twice: int, redundant: bool
+) -> None:
+    """The same unknowns and keys, the matrix and right-hand side to round-off, the same
+    slopes and symmetry, with separated contacts that carry a force and sliding ones (3D:
+    with the bending term; 2D: eliminated unless redundant); then the same new forces,
+    velocities, projections and largest residual from a random step."""
+    rng = np.random.default_rng(90 + 10 * d + twice + redundant)
+    for _ in range(5):
+        local = random_problem(rng, d, 24, twice)
+        p, y = random_state(rng, local)
+        status = law.statuses(*law_arguments(local, p, y))
+        assert (status == law.SLIDING).any() and (status == law.SEPARATED).any()
+        arguments = (local.Wl, y, local.rate, local.mu, local.wnn, local.alpha, p, status)
+        compiled = kernels.newton_system(*arguments, redundant)
+        A, rhs, columns, key, slope, symmetric = law.newton_system(*arguments, redundant)
+        assert A.shape == (columns.size, columns.size) and rhs.shape == columns.shape
+        np.testing.assert_array_equal(compiled[2], columns)
+        np.testing.assert_array_equal(compiled[3], key)
+        np.testing.assert_allclose(compiled[0], A, rtol=0.0, atol=1e-14 * np.abs(A).max())
+        np.testing.assert_allclose(compiled[1], rhs, rtol=0.0, atol=1e-14 * np.abs(rhs).max())
+        np.testing.assert_array_equal(compiled[4], slope)
+        assert not symmetric and compiled[5] == symmetric
+        eliminated = d == 2 and not redundant
+        assert slope.any() == (eliminated and local.mu[status == law.SLIDING].any())
+        assert (columns.size < (status != law.SEPARATED).sum() * d) == eliminated
+        step = rng.standard_normal(columns.size)
+        update = (local.Wl, local.y0, local.rate, local.mu, local.wnn, local.alpha, p, step)
+        compiled = kernels.newton_update(*update, columns, slope)
+        plain = law.newton_update(*update, columns, slope)
+        for got, expected in zip(compiled, plain, strict=True):
+            np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-14)
+
+
+@pytest.mark.parametrize(("d", "twice"), CASES)
+def test_compiled_pgs_sweep_is_its_python_source_to_round_off(d: int, twice: int) -> None:
+    """`pgs_sweep` (numba) and `pgs_sweep_python` (its source run by Python) give the same
+    forces and velocities to round-off over ten sweeps on random problems, from random
+    starts, whose contacts end separated, sticking and sliding."""
+    rng = np.random.default_rng(60 + 10 * d + twice)
+    seen = np.zeros(3, int)
+    for _ in range(4):
+        local = random_problem(rng, d, 24, twice)
+        constants = delassus.sweep_constants(local.Wl, d, local.floor)
+        WlT = np.ascontiguousarray(local.Wl.T)
+        start = rng.standard_normal((24, d))
+        compiled, plain = start.copy(), start.copy()
+        compiled_y, plain_y = local.velocity(start), local.velocity(start)
+        arguments = (WlT, local.rate, local.mu, local.wnn, constants)
+        for _ in range(10):
+            kernels.pgs_sweep(*arguments, compiled, compiled_y)
+            kernels.pgs_sweep_python(*arguments, plain, plain_y)
+        size, speed = np.abs(plain).max(), np.abs(plain_y).max()
+        np.testing.assert_allclose(compiled, plain, rtol=0.0, atol=1e-12 * size)
+        np.testing.assert_allclose(compiled_y, plain_y, rtol=0.0, atol=1e-12 * speed)
+        np.testing.assert_allclose(plain_y, local.velocity(plain), atol=1e-12 * speed)
+        tangential = np.linalg.norm(plain[:, 1:], axis=1)
+        edge = np.isclose(tangential, local.mu * plain[:, 0], rtol=1e-9) & (plain[:, 0] > 0)
+        seen += [(plain[:, 0] == 0).sum(), edge.sum(), (~edge & (plain[:, 0] > 0)).sum()]
+    assert (seen >= 4).all(), seen  # separated, sliding and sticking contacts, several times
+
+
+@pytest.mark.parametrize(("d", "twice"), CASES)
+def test_newton_steps_on_the_numpy_twins_are_those_on_the_kernels(d: int, twice: int) -> None:
+    """A Newton step solved on the numpy Newton system (np.linalg.solve, or lstsq when a node
+    has several contacts) is the solver's step (on the kernel's) to round-off."""
+    rng = np.random.default_rng(100 + 10 * d + twice)
+    local = random_problem(rng, d, 24, twice)
+    p, y = random_state(rng, local)
+    status = law.statuses(*law_arguments(local, p, y))
+    A, rhs, columns, _, slope, _ = law.newton_system(
+        local.Wl, y, local.rate, local.mu, local.wnn, local.alpha, p, status, local.redundant
+    )
+    solve = np.linalg.lstsq(A, rhs, rcond=1e-12)[0] if local.redundant else np.linalg.solve(A, rhs)
+    expected = law.newton_update(
+        local.Wl, local.y0, local.rate, local.mu, local.wnn, local.alpha, p, solve, columns, slope
+    )[0]
+    new = local.newton_step(p, y)
+    np.testing.assert_allclose(new, expected, rtol=0.0, atol=1e-10 * np.abs(expected).max())

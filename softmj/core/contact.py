@@ -13,9 +13,8 @@ f_i = f_n,i n_i + f_t,i, the end-of-step conditions are
 (u_{n+1} = u_n + dt w, so g_i + dt n_i . r_i is the linearized gap at the end of the step).
 A gap already negative is removed within the step, optionally at a capped speed. The
 Delassus operator W = R[contact DOFs] (k x k, k = c dim) is built once per step from the
-cached response rows and expressed in each contact's frame (n, t1, t2). The frames,
-the problem in them and its solve are one compiled call (`softmj.core.delassus.solve_step`):
-as numpy calls, their overhead was a large part of a coupling step.
+cached response rows and expressed in each contact's frame (n, t1, t2); the frames, the
+problem in them and its solve are one call (`softmj.core.delassus.solve_step`).
 
 The problem is solved by `softmj.core.delassus`: with a warm start by active-set
 (semismooth) Newton, each contact separated, sticking or sliding along a direction, so one
@@ -34,7 +33,6 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from softmj.core.contact_law import UNKNOWN
@@ -43,7 +41,6 @@ from softmj.core.delassus import (
     SolveOptions,
     SolverState,
     contact_dofs,
-    local_memo,
     solve_step,
 )
 from softmj.core.dense import FactorMemo, factor_memo
@@ -241,9 +238,8 @@ def solve_contacts(
         max_push_out_speed: if set [m/s], an existing penetration is removed at most this fast
             (-g/dt is capped), so deep penetrations resolve over several steps instead of
             ejecting the node in one; None removes any penetration within the step.
-        memo: a `softmj.core.dense.factor_memo` of at least c dim unknowns that keeps the
-            last Newton factor for the next solve (a persistent contact set then reuses it);
-            None solves with a fresh one.
+        memo: a `softmj.core.dense.factor_memo` that keeps the last Newton factor for the
+            next solve (a persistent contact set then reuses it); None solves with a fresh one.
 
     Contacts on held DOFs (zero normal compliance: fixed or prescribed nodes) get no force; the
     constraint reaction carries their load.
@@ -251,9 +247,9 @@ def solve_contacts(
     c = contacts.size
     options = SolveOptions(_push_out_cap(max_push_out_speed), rtol, max_iterations, newton_every)
     warm = np.zeros((c, dim)) if warm_start is None else np.asarray(warm_start, float)
-    if memo is None or memo.key.size < c * dim:
-        memo = factor_memo(c * dim)
-    state = SolverState(memo, _NO_LOCAL, np.full(c, UNKNOWN, np.int64))
+    state = SolverState(
+        factor_memo() if memo is None else memo, statuses=np.full(c, UNKNOWN, np.int64)
+    )
     dofs = contact_dofs(contacts.nodes, dim)
     W = context.delassus(dofs) if c else _NO_FORCES
     return _solved(
@@ -283,8 +279,7 @@ def _solved(
     """`solve_contacts` on checked arguments: the contacts' DOFs (`contact_dofs`), warm (c,
     dim) floats, the Delassus block W of the DOFs (`StepContext.delassus`) and whether it is
     the block the state's local memo was made from, and the solve's options and state
-    (`softmj.core.delassus.solve_step`; the state's factor of room c dim, its statuses of
-    the c contacts)."""
+    (`softmj.core.delassus.solve_step`; the state's statuses of the c contacts)."""
     c = contacts.nodes.size
     if c and contacts.normal.shape[1] != dim:
         raise ContactError(f"contacts have dimension {contacts.dim}, the body {dim}")
@@ -384,16 +379,13 @@ class ContactSolver:
             contacts.nodes, contacts.obstacle, self._keys_last, self._forces, dim
         )
         state = self._state
-        if state.factor.key.size < c * dim:  # room to spare: contact sets vary
-            room = 2 * c * dim
-            state = SolverState(factor_memo(room), local_memo(room), state.statuses)
         if not same_contacts or state.statuses.size != c:  # other contacts
-            state = state._replace(statuses=np.full(c, UNKNOWN, np.int64))
+            state.statuses = np.full(c, UNKNOWN, np.int64)
         kept = (
             same_nodes and self._block is not None and context.factorization == self._factorization
         )
         W = self._block if kept else context.delassus(dofs)
-        self._block, self._factorization, self._state = W, context.factorization, state
+        self._block, self._factorization = W, context.factorization
         result = _solved(context, contacts, dim, dofs, warm, True, W, kept, self._options, state)
         # Contacts that carried no force are kept with zero: the same as forgetting them.
         self._keys_last, self._forces = keys, result.forces
@@ -406,7 +398,7 @@ class ContactSolver:
         self._keys_last = self._nodes = self._obstacles = _NO_INTS
         self._forces = _NO_FORCES
         self._block, self._factorization = None, _NO_FACTORIZATION
-        self._state = _NO_STATE
+        self._state = SolverState()
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -416,48 +408,30 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 
 # What a reset solver holds: empty and read-only (a solve replaces them before writing).
 _NO_INTS, _NO_FORCES = _read_only(np.zeros(0, np.int64)), _read_only(np.zeros((0, 0)))
-_NO_LOCAL = local_memo(0)  # no room: each solve makes its operator afresh
-_NO_MEMO = factor_memo(0)
-_NO_STATE = SolverState(
-    _NO_MEMO._replace(
-        **{
-            name: _read_only(getattr(_NO_MEMO, name))
-            for name in _NO_MEMO._fields
-            if isinstance(getattr(_NO_MEMO, name), np.ndarray)
-        }
-    ),
-    _NO_LOCAL,
-    _NO_INTS,
-)
 #: No factorization has this number (`StepContext.factorization`).
 _NO_FACTORIZATION = -1
 
 
-@numba.njit(cache=True)
 def _warm_start(
     nodes: np.ndarray, obstacles: np.ndarray, last_keys: np.ndarray, last_forces: np.ndarray, d: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]:
     """One int64 key per (node, obstacle) contact (obstacle ids taken modulo 2**32), each
     contact's last force (c, d) by key (zero for a contact not among the last ones), the
-    contacts' DOFs (`contact_dofs`, made here too: one compiled call per solve), whether the
-    contacts are the last ones in the same order (their warm start is then `last_forces`
-    itself) and whether their nodes are (their DOFs are then the last ones)."""
+    contacts' DOFs (`contact_dofs`), whether the contacts are the last ones in the same
+    order (their warm start is then `last_forces` itself) and whether their nodes are (their
+    DOFs are then the last ones)."""
     c = nodes.size
-    keys = np.empty(c, np.int64)
-    same_nodes = c == last_keys.size
-    for i in range(c):
-        keys[i] = (nodes[i] << 32) | (obstacles[i] & 0xFFFFFFFF)
-        same_nodes = same_nodes and last_keys[i] >> 32 == nodes[i]
+    keys = (nodes << 32) | (obstacles & 0xFFFFFFFF)
+    same_nodes = c == last_keys.size and bool((last_keys >> 32 == nodes).all())
     dofs = contact_dofs(nodes, d)
     known = last_forces.shape[1] == d and last_keys.size > 0
-    if known and c == last_keys.size and (keys == last_keys).all():
+    if known and same_nodes and bool((keys == last_keys).all()):
         return keys, last_forces, dofs, True, same_nodes
     warm = np.zeros((c, d))
     if known and c:
         order = np.argsort(last_keys)
         ordered = last_keys[order]
         at = np.minimum(np.searchsorted(ordered, keys), ordered.size - 1)
-        for i in range(c):
-            if ordered[at[i]] == keys[i]:
-                warm[i] = last_forces[order[at[i]]]
+        found = ordered[at] == keys
+        warm[found] = last_forces[order[at[found]]]
     return keys, warm, dofs, False, same_nodes

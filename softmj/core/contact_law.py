@@ -1,5 +1,5 @@
 """Signorini and Coulomb in contact frames: the natural-map residual, the projection on the
-friction cones, each contact's status and its row of the Newton matrix.
+friction cones, each contact's status and the Newton system of a step.
 
 A contact's force p and relative velocity y are given in its frame (n, t1, t2) (or (n, t)
 in 2D), shape (c, d); its end-of-step gap rate is y_n + rate. The conditions
@@ -9,42 +9,25 @@ in 2D), shape (c, d); its end-of-step gap rate is y_n + rate. The conditions
 
 proj onto the disk of radius mu p_n (`residual`; wnn and alpha are per-contact compliances
 that scale forces into velocities). Its Newton linearization depends on each contact's
-status, read from the augmented forces (`status`): separated, sticking, or sliding along a
-direction (`jacobian_row`). The solvers that use these are in `softmj.core.delassus`.
+status, read from the augmented forces (`statuses`): separated, sticking, or sliding along a
+direction (`newton_system`). Every function works on all contacts at once (numpy); the
+solvers (`softmj.core.delassus`) run their compiled twins (`softmj.core.contact_kernels`),
+which the tests compare with these.
 """
 
 from __future__ import annotations
 
-import math
-
-import numba
 import numpy as np
 
-#: A contact's status in a Newton step (`status`); UNKNOWN asks for the augmented test.
+#: A contact's status in a Newton step (`statuses`); UNKNOWN asks for the augmented test.
 UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
 
 
-@numba.njit(cache=True, fastmath={"reassoc", "contract"})
 def velocity(Wl: np.ndarray, y0: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """y0 + Wl p, shape (c, d) (the row sums reassociated, so vectorized)."""
-    flat_p = p.ravel()
-    y = np.empty_like(y0)
-    flat_y, flat_y0 = y.ravel(), y0.ravel()
-    for r in range(Wl.shape[0]):
-        total = 0.0
-        for j in range(Wl.shape[1]):
-            total += Wl[r, j] * flat_p[j]
-        flat_y[r] = flat_y0[r] + total
-    return y
+    """y0 + Wl p, shape (c, d)."""
+    return y0 + (Wl @ p.ravel()).reshape(y0.shape)
 
 
-@numba.njit(cache=True)
-def tangent_norm(x: np.ndarray, i: int) -> float:
-    """|x[i, 1:]|."""
-    return abs(x[i, 1]) if x.shape[1] == 2 else math.hypot(x[i, 1], x[i, 2])
-
-
-@numba.njit(cache=True)
 def residual(
     p: np.ndarray,
     y: np.ndarray,
@@ -52,128 +35,177 @@ def residual(
     mu: np.ndarray,
     wnn: np.ndarray,
     alpha: np.ndarray,
-    out: np.ndarray,
-) -> float:
-    """Natural-map residual of each contact [m/s] into out (c,); returns their largest.
+) -> np.ndarray:
+    """Natural-map residual of each contact [m/s], shape (c,).
 
     min(wnn p_n, y_n + rate) and alpha |p_t - proj(z)| with z = p_t - y_t/alpha projected on
     the disk of radius mu p_n (on the far side when p_n < 0).
     """
-    c, d = p.shape
-    largest = 0.0
-    for i in range(c):
-        normal = min(wnn[i] * p[i, 0], y[i, 0] + rate[i])
-        z0 = p[i, 1] - y[i, 1] / alpha[i]
-        if d == 2:
-            z1 = 0.0
-            norm = abs(z0)
-        else:
-            z1 = p[i, 2] - y[i, 2] / alpha[i]
-            norm = math.hypot(z0, z1)
-        shrink = min(mu[i] * p[i, 0] / (norm if norm > 0.0 else 1.0), 1.0)
-        e0 = p[i, 1] - z0 * shrink
-        if d == 2:
-            tangential = abs(e0)
-        else:
-            tangential = math.hypot(e0, p[i, 2] - z1 * shrink)
-        out[i] = math.hypot(normal, alpha[i] * tangential)
-        if out[i] > largest or math.isnan(out[i]):  # the largest, or NaN as np.max
-            largest = out[i]
-    return largest
+    normal = np.minimum(wnn * p[:, 0], y[:, 0] + rate)
+    z = p[:, 1:] - y[:, 1:] / alpha[:, None]
+    norm = np.sqrt(np.einsum("ij,ij->i", z, z))
+    shrink = np.minimum(mu * p[:, 0] / np.where(norm > 0.0, norm, 1.0), 1.0)
+    error = p[:, 1:] - z * shrink[:, None]
+    return np.hypot(normal, alpha * np.sqrt(np.einsum("ij,ij->i", error, error)))
 
 
-@numba.njit(cache=True)
 def project(p: np.ndarray, mu: np.ndarray) -> bool:
     """Put forces p (c, d) into their friction cones, in place; False if already inside."""
-    c, d = p.shape
-    inside = True
-    for i in range(c):
-        radius = mu[i] * p[i, 0]
-        if radius < 0.0 or tangent_norm(p, i) > radius:
-            inside = False
-            break
-    if inside:
+    radius = mu * p[:, 0]
+    norm = np.sqrt(np.einsum("ij,ij->i", p[:, 1:], p[:, 1:]))
+    outside = (radius < 0.0) | (norm > radius)
+    if not outside.any():
         return False
-    for i in range(c):
-        radius = max(mu[i] * p[i, 0], 0.0)
-        p[i, 0] = max(p[i, 0], 0.0)
-        norm = tangent_norm(p, i)
-        if norm > radius:
-            factor = radius / norm
-            for a in range(1, d):
-                p[i, a] *= factor
+    radius = np.maximum(radius, 0.0)
+    np.maximum(p[:, 0], 0.0, out=p[:, 0])
+    shrink = norm > radius
+    p[shrink, 1:] *= (radius[shrink] / norm[shrink])[:, None]
     return True
 
 
-@numba.njit(cache=True)
-def jacobian_row(
-    Wl: np.ndarray,
-    mu: float,
-    wnn: float,
-    alpha: float,
-    p: np.ndarray,
-    i: int,
-    a: int,
-    zt0: float,
-    zt1: float,
-    radius: float,
-    row: np.ndarray,
-) -> float:
-    """Row i d + a (a >= 1) of a sliding contact i into row (k,); returns its equation value.
-
-    The linearization of p_t - radius direction, direction = zt/|zt|, with zn and zt affine
-    in p through Wl (radius = mu zn); in 3D it has the bending term of the direction.
-    """
-    k = Wl.shape[0]
-    d = p.shape[1]
-    s = i * d
-    if d == 2:  # direction = +-1: no bending term
-        sign = 1.0 if zt0 > 0.0 else (-1.0 if zt0 < 0.0 else 0.0)
-        coefficient = sign * mu / wnn
-        for j in range(k):
-            row[j] = coefficient * Wl[s, j]
-        row[s] -= mu * sign
-        row[s + 1] += 1.0
-        return p[i, 1] - radius * sign
-    n = math.hypot(zt0, zt1)
-    safe = n if n > 0.0 else 1.0
-    on = 1.0 if n > 0.0 else 0.0
-    direction = (zt0 / safe * on, zt1 / safe * on)
-    bent = radius / safe if n > 0.0 else 0.0
-    t = a - 1
-    # bend = bent (I - direction direction^T), row t
-    bend0 = bent * ((1.0 if t == 0 else 0.0) - direction[t] * direction[0])
-    bend1 = bent * ((1.0 if t == 1 else 0.0) - direction[t] * direction[1])
-    normal = direction[t] * (mu / wnn)
-    b0, b1 = bend0 / alpha, bend1 / alpha
-    for j in range(k):
-        row[j] = normal * Wl[s, j] + (b0 * Wl[s + 1, j] + b1 * Wl[s + 2, j])
-    row[s] -= mu * direction[t]
-    row[s + 1] += (1.0 if t == 0 else 0.0) - bend0
-    row[s + 2] += (1.0 if t == 1 else 0.0) - bend1
-    return p[i, a] - radius * direction[t]
-
-
-@numba.njit(cache=True)
-def status(
+def statuses(
     p: np.ndarray,
     y: np.ndarray,
     rate: np.ndarray,
     mu: np.ndarray,
     wnn: np.ndarray,
     alpha: np.ndarray,
-    i: int,
-) -> int:
-    """Contact i's status at forces p and velocities y, by the augmented forces
+) -> np.ndarray:
+    """Each contact's status (c,) at forces p and velocities y, by the augmented forces
     zn = p_n - (y_n + rate)/wnn and zt = p_t - y_t/alpha: SEPARATED if zn <= 0, else
     STICKING if |zt| <= mu zn, SLIDING otherwise (along zt/|zt|)."""
-    zn = p[i, 0] - (y[i, 0] + rate[i]) / wnn[i]
-    if not zn > 0.0:
-        return SEPARATED
-    radius = mu[i] * zn
-    t0 = p[i, 1] - y[i, 1] / alpha[i]
+    zn = p[:, 0] - (y[:, 0] + rate) / wnn
+    zt = p[:, 1:] - y[:, 1:] / alpha[:, None]
+    radius = mu * zn
+    sliding = (radius <= 0.0) | (np.sqrt(np.einsum("ij,ij->i", zt, zt)) > radius)
+    out = np.where(sliding, SLIDING, STICKING)
+    out[~(zn > 0.0)] = SEPARATED
+    return out
+
+
+def newton_system(
+    Wl: np.ndarray,
+    y: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    p: np.ndarray,
+    status: np.ndarray,
+    redundant: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The semismooth Newton system A x = rhs at p of the contacts not separated by `status`
+    (c,), x the step (new forces p - x on the unknowns `columns`, rows of p.ravel()); `key`,
+    the unknowns' contacts and statuses (a factor of A serves the same key); the slopes (see
+    below) and whether A is symmetric (no contact slides: A is then a principal block of Wl).
+
+    Separated contacts drop out (p = 0); sticking ones keep y_n + rate = 0 and y_t = 0,
+    sliding ones y_n + rate = 0 and p_t = radius zt/|zt| with radius = mu zn, zn = p_n -
+    (y_n + rate)/wnn and zt = p_t - y_t/alpha, linearized (in 3D with the bending term of
+    the direction). In 2D unless `redundant` (several contacts on a node: the system may be
+    singular), each sliding contact's tangential unknown is eliminated, one unknown fewer
+    each: its row reads dt = mu s dn + (p_t - mu s p_n) (s = sign zt) once its normal row
+    holds, so its column folds into its normal one (Wl[:, n] + mu s Wl[:, t]), the rest goes
+    to the right-hand side, and its new tangential force is slope p_n with the returned
+    slope (c,) (mu s; zero for every other contact). Keys: 2 i + (sliding) per unknown of
+    contact i; eliminated systems' are negative (4 i + 1, 2 for a sticking contact's
+    unknowns, 4 i + 3 for a sliding one's).
+    """
+    c, d = p.shape
+    k = c * d
+    on = np.flatnonzero(status != SEPARATED)
+    off = np.flatnonzero(status == SEPARATED)
+    slide = status == SLIDING
+    flat_p = p.ravel()
+    loaded = p[off].any()  # separated contacts with a force: moved to p = 0 exactly
+    dropped = (off[:, None] * d + np.arange(d)).ravel()
+    all_columns = (on[:, None] * d + np.arange(d)).ravel()
+    zt = p[:, 1:] - y[:, 1:] / alpha[:, None]
+    slope = np.zeros(c)
+    symmetric = not slide.any()
+    if d == 2 and not symmetric and not redundant:
+        sign = np.sign(zt[:, 0])
+        slope[slide] = mu[slide] * sign[slide]
+        moving = np.flatnonzero(slide)
+        shift = p[moving, 1] - slope[moving] * p[moving, 0]
+        sliding_on = slide[on]
+        kept = np.ones(2 * on.size, bool)
+        kept[1::2] = ~sliding_on  # a sliding contact keeps its normal unknown only
+        columns = all_columns[kept]
+        codes = np.empty(2 * on.size, np.int64)
+        codes[0::2] = np.where(sliding_on, -(4 * on + 3), -(4 * on + 1))
+        codes[1::2] = -(4 * on + 2)
+        fold = np.zeros(2 * on.size)
+        fold[0::2] = slope[on]
+        fold = fold[kept]
+        source = Wl[columns]
+        rhs = y.ravel()[columns]
+        normal = columns % 2 == 0
+        rhs[normal] += rate[columns[normal] // 2]
+        if loaded:
+            rhs -= source[:, dropped] @ flat_p[dropped]
+        rhs -= source[:, 2 * moving + 1] @ shift
+        A = source[:, columns]
+        folded = np.flatnonzero(fold)
+        A[:, folded] += fold[folded] * source[:, columns[folded] + 1]
+        return A, rhs, columns, codes[kept], slope, symmetric
+    columns = all_columns
+    source = Wl[columns]
+    rhs = y.ravel()[columns]
+    rhs[::d] += rate[on]
+    moving = np.flatnonzero(slide)
+    if moving.size:  # the sliding contacts' tangential rows
+        base = moving * d
+        radius = mu[moving] * (p[moving, 0] - (y[moving, 0] + rate[moving]) / wnn[moving])
+        norm = np.sqrt(np.einsum("ij,ij->i", zt[moving], zt[moving]))
+        safe = np.where(norm > 0.0, norm, 1.0)
+        direction = np.where((norm > 0.0)[:, None], zt[moving] / safe[:, None], 0.0)
+        bent = np.where(norm > 0.0, radius / safe, 0.0)
+        if d == 2:  # direction = +-1: no bending term
+            bend = np.zeros((moving.size, 1, 1))
+        else:  # bend = bent (I - direction direction^T)
+            outer = direction[:, :, None] * direction[:, None, :]
+            bend = bent[:, None, None] * (np.eye(2) - outer)
+        normal_rows = Wl[base]  # (s, k)
+        tangential_rows = Wl[base[:, None] + np.arange(1, d)]  # (s, d - 1, k)
+        rows = (direction * (mu[moving] / wnn[moving])[:, None])[:, :, None] * normal_rows[:, None]
+        rows += np.einsum("stu,suk->stk", bend / alpha[moving, None, None], tangential_rows)
+        s = np.arange(moving.size)
+        rows[s, :, base] -= mu[moving, None] * direction
+        rows[s[:, None], np.arange(d - 1), base[:, None] + np.arange(1, d)] += 1.0
+        tangential = base[:, None, None] + np.arange(1, d)
+        rows[s[:, None, None], np.arange(d - 1)[:, None], tangential] -= bend
+        replaced = (np.searchsorted(on, moving)[:, None] * d + np.arange(1, d)).ravel()
+        source[replaced] = rows.reshape(-1, k)
+        rhs[replaced] = (p[moving, 1:] - radius[:, None] * direction).ravel()
+    if loaded:
+        rhs -= source[:, dropped] @ flat_p[dropped]
+    key = np.repeat(2 * on + slide[on], d)
+    return source[:, columns], rhs, columns, key, slope, symmetric
+
+
+def newton_update(
+    Wl: np.ndarray,
+    y0: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    p: np.ndarray,
+    step: np.ndarray,
+    columns: np.ndarray,
+    slope: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The new forces of a Newton step (p - step on `columns`, zero elsewhere; an eliminated
+    tangential force slope p_n, `newton_system`), their velocities, the forces put in their
+    friction cones (`project`), the velocities of those and their largest residual (NaN if
+    any is)."""
+    new = np.zeros(p.shape)
+    new.ravel()[columns] = p.ravel()[columns] - step
     if p.shape[1] == 2:
-        norm = abs(t0)
-    else:
-        norm = math.hypot(t0, p[i, 2] - y[i, 2] / alpha[i])
-    return SLIDING if radius <= 0.0 or norm > radius else STICKING
+        new[:, 1] += slope * new[:, 0]
+    y = velocity(Wl, y0, new)
+    projected = new.copy()
+    projected_y = velocity(Wl, y0, projected) if project(projected, mu) else y
+    largest = residual(projected, projected_y, rate, mu, wnn, alpha).max(initial=0.0)
+    return new, y, projected, projected_y, float(largest)
