@@ -99,7 +99,7 @@ def test_the_key_changes_with_any_byte_of_a_kernel_module_only(tmp_path) -> None
     assert kernel_cache.cache_key(_copy(copy, tmp_path / "b" / "softmj")) == key
 
     modules = {p.relative_to(copy).as_posix() for p in kernel_cache.kernel_modules(copy)}
-    assert {"core/shapes.py", "core/delassus.py", "coupling/detect.py"} <= modules
+    assert {"core/shapes.py", "core/contact_kernels.py", "coupling/detect.py"} <= modules
     assert "cli.py" not in modules
 
     shapes = copy / "core" / "shapes.py"
