@@ -130,23 +130,22 @@ def _sliding_row(
     n = math.hypot(zt0, zt1)
     safe = n if n > 0.0 else 1.0
     on = 1.0 if n > 0.0 else 0.0
-    direction = (zt0 / safe * on, zt1 / safe * on)
+    direction0, direction1 = zt0 / safe * on, zt1 / safe * on
     bent = radius / safe if n > 0.0 else 0.0
-    t = a - 1
+    mine = direction0 if a == 1 else direction1  # direction[t], t = a - 1
     # bend = bent (I - direction direction^T), row t
-    bend0 = bent * ((1.0 if t == 0 else 0.0) - direction[t] * direction[0])
-    bend1 = bent * ((1.0 if t == 1 else 0.0) - direction[t] * direction[1])
-    normal = direction[t] * (mu / wnn)
+    bend0 = bent * ((1.0 if a == 1 else 0.0) - mine * direction0)
+    bend1 = bent * ((1.0 if a == 2 else 0.0) - mine * direction1)
+    normal = mine * (mu / wnn)
     b0, b1 = bend0 / alpha, bend1 / alpha
     for j in range(k):
         row[j] = normal * Wl[s, j] + (b0 * Wl[s + 1, j] + b1 * Wl[s + 2, j])
-    row[s] -= mu * direction[t]
-    row[s + 1] += (1.0 if t == 0 else 0.0) - bend0
-    row[s + 2] += (1.0 if t == 1 else 0.0) - bend1
-    return p[i, a] - radius * direction[t]
+    row[s] -= mu * mine
+    row[s + 1] += (1.0 if a == 1 else 0.0) - bend0
+    row[s + 2] += (1.0 if a == 2 else 0.0) - bend1
+    return p[i, a] - radius * mine
 
 
-@numba.njit(cache=True)
 def newton_system(
     Wl: np.ndarray,
     y: np.ndarray,
@@ -158,59 +157,110 @@ def newton_system(
     status: np.ndarray,
     redundant: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
-    """`softmj.core.contact_law.newton_system`, compiled."""
+    """`softmj.core.contact_law.newton_system`, compiled: two kernels, the 2D system with
+    sliding contacts eliminated apart (a 3D simulation never compiles it)."""
+    symmetric = not (status == SLIDING).any()
+    if p.shape[1] == 2 and not symmetric and not redundant:
+        return (*_planar_system(Wl, y, rate, mu, alpha, p, status), symmetric)
+    return (*_full_system(Wl, y, rate, mu, wnn, alpha, p, status), symmetric)
+
+
+@numba.njit(cache=True)
+def _separated(p: np.ndarray, status: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The contacts not separated (n,) and, if a separated one has a force (moved to p = 0
+    exactly), the separated contacts' unknowns (rows of p.ravel()), else none."""
+    c, d = p.shape
+    n_on, loaded = 0, False
+    for i in range(c):
+        if status[i] != SEPARATED:
+            n_on += 1
+        else:
+            for a in range(d):
+                loaded = loaded or p[i, a] != 0.0
+    on = np.empty(n_on, np.int64)
+    dropped = np.empty((c - n_on) * d if loaded else 0, np.int64)
+    q = r = 0
+    for i in range(c):
+        if status[i] != SEPARATED:
+            on[q] = i
+            q += 1
+        elif loaded:
+            for a in range(d):
+                dropped[r] = i * d + a
+                r += 1
+    return on, dropped
+
+
+@numba.njit(cache=True)
+def _planar_system(
+    Wl: np.ndarray,
+    y: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    alpha: np.ndarray,
+    p: np.ndarray,
+    status: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`newton_system` in 2D with each sliding contact's tangential unknown folded into its
+    normal one."""
+    c = p.shape[0]
+    on, dropped = _separated(p, status)
+    flat_p, flat_y = p.ravel(), y.ravel()
+    slope = np.zeros(c)
+    n_on = on.size
+    columns = np.empty(2 * n_on, np.int64)
+    fold = np.zeros(2 * n_on)
+    key = np.empty(2 * n_on, np.int64)
+    shift = np.zeros(c)  # p_t - mu s p_n of the sliding ones
+    m = 0
+    for i in on:
+        columns[m] = 2 * i
+        if status[i] == SLIDING:
+            zt = p[i, 1] - y[i, 1] / alpha[i]
+            sign = 1.0 if zt > 0.0 else (-1.0 if zt < 0.0 else 0.0)
+            slope[i] = fold[m] = mu[i] * sign
+            shift[i] = p[i, 1] - slope[i] * p[i, 0]
+            key[m] = -(4 * i + 3)
+            m += 1
+        else:
+            columns[m + 1] = 2 * i + 1
+            key[m], key[m + 1] = -(4 * i + 1), -(4 * i + 2)
+            m += 2
+    A = np.empty((m, m))
+    rhs = np.empty(m)
+    for r in range(m):
+        g = columns[r]
+        source = Wl[g]
+        value = flat_y[g] + rate[g // 2] if g % 2 == 0 else flat_y[g]
+        for j in dropped:
+            value -= source[j] * flat_p[j]
+        for q in on:
+            if status[q] == SLIDING:
+                value -= source[2 * q + 1] * shift[q]
+        for jj in range(m):
+            column = columns[jj]
+            A[r, jj] = source[column] + (fold[jj] * source[column + 1] if fold[jj] else 0.0)
+        rhs[r] = value
+    return A, rhs, columns[:m], key[:m], slope
+
+
+@numba.njit(cache=True)
+def _full_system(
+    Wl: np.ndarray,
+    y: np.ndarray,
+    rate: np.ndarray,
+    mu: np.ndarray,
+    wnn: np.ndarray,
+    alpha: np.ndarray,
+    p: np.ndarray,
+    status: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`newton_system` with every unknown of the contacts not separated."""
     c, d = p.shape
     k = c * d
-    symmetric = not (status == SLIDING).any()
-    eliminate = d == 2 and not symmetric and not redundant
-    on = np.flatnonzero(status != SEPARATED)
-    off = np.flatnonzero(status == SEPARATED)
-    n_on = on.size
+    on, dropped = _separated(p, status)
     flat_p, flat_y = p.ravel(), y.ravel()
-    loaded = False  # a separated contact with a nonzero force: moved to p = 0 exactly
-    for i in off:
-        for a in range(d):
-            loaded = loaded or p[i, a] != 0.0
-    dropped = np.empty(off.size * d if loaded else 0, np.int64)
-    for q in range(dropped.size // d):
-        for a in range(d):
-            dropped[q * d + a] = off[q] * d + a
-    slope = np.zeros(c)
-    if eliminate:  # 2D: each sliding contact's tangential unknown folded into its normal one
-        columns = np.empty(2 * n_on, np.int64)
-        fold = np.zeros(2 * n_on)
-        key = np.empty(2 * n_on, np.int64)
-        shift = np.zeros(c)  # p_t - mu s p_n of the sliding ones
-        m = 0
-        for i in on:
-            columns[m] = 2 * i
-            if status[i] == SLIDING:
-                zt = p[i, 1] - y[i, 1] / alpha[i]
-                sign = 1.0 if zt > 0.0 else (-1.0 if zt < 0.0 else 0.0)
-                slope[i] = fold[m] = mu[i] * sign
-                shift[i] = p[i, 1] - slope[i] * p[i, 0]
-                key[m] = -(4 * i + 3)
-                m += 1
-            else:
-                columns[m + 1] = 2 * i + 1
-                key[m], key[m + 1] = -(4 * i + 1), -(4 * i + 2)
-                m += 2
-        A = np.empty((m, m))
-        rhs = np.empty(m)
-        for r in range(m):
-            g = columns[r]
-            source = Wl[g]
-            value = flat_y[g] + rate[g // 2] if g % 2 == 0 else flat_y[g]
-            for j in dropped:
-                value -= source[j] * flat_p[j]
-            for q in on:
-                if status[q] == SLIDING:
-                    value -= source[2 * q + 1] * shift[q]
-            for jj in range(m):
-                column = columns[jj]
-                A[r, jj] = source[column] + (fold[jj] * source[column + 1] if fold[jj] else 0.0)
-            rhs[r] = value
-        return A, rhs, columns[:m], key[:m], slope, symmetric
+    n_on = on.size
     m = n_on * d
     columns = np.empty(m, np.int64)
     key = np.empty(m, np.int64)
@@ -244,7 +294,7 @@ def newton_system(
             for j in dropped:
                 value -= source[j] * flat_p[j]
             rhs[r] = value
-    return A, rhs, columns, key, slope, symmetric
+    return A, rhs, columns, key, np.zeros(c)
 
 
 @numba.njit(cache=True)
@@ -269,17 +319,31 @@ def newton_update(
     if d == 2:
         for i in range(c):
             new[i, 1] += slope[i] * new[i, 0]
-    y = y0 + (Wl @ flat_new).reshape((c, d))
+    y = _velocity(Wl, y0, new)
     projected = new.copy()
-    projected_y = y0 + (Wl @ projected.ravel()).reshape((c, d)) if project(projected, mu) else y
+    projected_y = _velocity(Wl, y0, projected) if project(projected, mu) else y
     residuals = residual(projected, projected_y, rate, mu, wnn, alpha)
     largest = 0.0
     for value in residuals:  # the largest, or NaN as np.max
-        if value > largest or math.isnan(value):
-            largest = value
-            if math.isnan(value):
-                break
+        if math.isnan(value):
+            return new, y, projected, projected_y, value
+        largest = max(largest, value)
     return new, y, projected, projected_y, largest
+
+
+@numba.njit(cache=True, fastmath={"reassoc", "contract"})
+def _velocity(Wl: np.ndarray, y0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """y0 + Wl p, shape (c, d) (`softmj.core.contact_law.velocity`; the row sums
+    reassociated, so vectorized)."""
+    flat_p = p.ravel()
+    y = np.empty_like(y0)
+    flat_y, flat_y0 = y.ravel(), y0.ravel()
+    for r in range(Wl.shape[0]):
+        total = 0.0
+        for j in range(Wl.shape[1]):
+            total += Wl[r, j] * flat_p[j]
+        flat_y[r] = flat_y0[r] + total
+    return y
 
 
 def pgs_sweep_python(
