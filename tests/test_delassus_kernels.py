@@ -424,6 +424,28 @@ def law_arguments(local: delassus.Delassus, p: np.ndarray, y: np.ndarray) -> tup
     return p, y, local.rate, local.mu, local.wnn, local.alpha
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_frame_and_local_operator_kernels_are_their_numpy_twins(d: int) -> None:
+    """The same frames to round-off (normals along the axes and on the ties included) and
+    the same local operator to round-off, of a read-only block as the integrator gives."""
+    rng = np.random.default_rng(70 + d)
+    normal = rng.standard_normal((40, d))
+    normal[:4] = np.eye(d)[rng.integers(0, d, 4)] * rng.choice([-1.0, 1.0], (4, 1))
+    normal[4:6] = 1.0
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    frames = kernels.contact_frames(normal)
+    np.testing.assert_allclose(frames, law.contact_frames(normal), rtol=0.0, atol=1e-15)
+    B = rng.standard_normal((40 * d, 40 * d))
+    W = B @ B.T
+    W.setflags(write=False)
+    np.testing.assert_allclose(
+        kernels.local_delassus(W, frames),
+        law.local_delassus(W, frames),
+        rtol=0.0,
+        atol=1e-13 * np.abs(W).max(),
+    )
+
+
 @pytest.mark.parametrize(("d", "twice"), CASES)
 def test_statuses_residual_and_projection_kernels_are_their_numpy_twins(d: int, twice: int) -> None:
     """The same statuses (every one met), residuals to round-off, the same projection."""

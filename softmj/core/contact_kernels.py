@@ -6,8 +6,9 @@ in one or two Newton steps, so vectorized numpy spends its time in per-call over
 numpy Newton step makes about a hundred calls of a few microseconds each, several times
 the work itself (the bundled 5x5x5 grasp-lift demo ran 2.5x slower per step with the whole
 solve in numpy). The per-contact work of a Newton step is therefore compiled here, as plain
-loops over contacts with array arguments: each contact's status, the Newton system of the
-contacts not separated (`newton_system`), the projection on the friction cones and the
+loops over contacts with array arguments: the contact frames and the Delassus operator in
+them, each contact's status, the Newton system of the contacts not separated
+(`newton_system`) and the step's update, the projection on the friction cones and the
 natural-map residual; their numpy twins are in `softmj.core.contact_law`. The linear algebra
 (`softmj.core.dense`) and the solvers' logic (`softmj.core.delassus`) stay in numpy and scipy.
 
@@ -28,6 +29,69 @@ from softmj.core.contact_law import SEPARATED, SLIDING, STICKING
 
 #: Columns of the per-contact PGS constants (`softmj.core.delassus.sweep_constants`).
 CP0, CP1, I00, I01, I11, A00, A01, A11, L0, L1, V00, V01, V10, V11 = range(14)
+
+
+@numba.njit(cache=True)
+def contact_frames(normal: np.ndarray) -> np.ndarray:
+    """`softmj.core.contact_law.contact_frames`, compiled."""
+    c, dim = normal.shape
+    frames = np.empty((c, dim, dim))
+    for i in range(c):
+        x, y = normal[i, 0], normal[i, 1]
+        frames[i, 0] = normal[i]
+        if dim == 2:
+            frames[i, 1, 0], frames[i, 1, 1] = -y, x
+            continue
+        z = normal[i, 2]
+        ax, ay, az = abs(x), abs(y), abs(z)
+        if ax <= ay and ax <= az:  # n x e_0
+            t0, t1, t2 = 0.0, z, -y
+        elif ay <= az:  # n x e_1
+            t0, t1, t2 = -z, 0.0, x
+        else:  # n x e_2
+            t0, t1, t2 = y, -x, 0.0
+        length = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        t0, t1, t2 = t0 / length, t1 / length, t2 / length
+        frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2] = t0, t1, t2
+        frames[i, 2, 0] = y * t2 - z * t1
+        frames[i, 2, 1] = z * t0 - x * t2
+        frames[i, 2, 2] = x * t1 - y * t0
+    return frames
+
+
+#: W in C order, read-only or not (the integrator's cached blocks are read-only), and frames
+#: of any layout: one signature, compiled once.
+_LOCAL_DELASSUS = numba.float64[:, ::1](
+    numba.types.Array(numba.float64, 2, "C", readonly=True), numba.float64[:, :, :]
+)
+
+
+@numba.njit(_LOCAL_DELASSUS, cache=True)
+def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """`softmj.core.contact_law.local_delassus`, compiled: row by row, the combination
+    frames[i, a] . W[i rows] into one k-long buffer (a contiguous loop), then each block of
+    that row turned by frames[j] (no k x k intermediate). W must be in C order."""
+    c, d = frames.shape[0], frames.shape[1]
+    k = c * d
+    Wl = np.empty((k, k))
+    left = np.empty(k)
+    for i in range(c):
+        s = i * d
+        for a in range(d):
+            out = Wl[s + a]
+            for column in range(k):
+                total = 0.0
+                for b in range(d):
+                    total += frames[i, a, b] * W[s + b, column]
+                left[column] = total
+            for j in range(c):
+                t = j * d
+                for e in range(d):
+                    total = 0.0
+                    for b in range(d):
+                        total += left[t + b] * frames[j, e, b]
+                    out[t + e] = total
+    return Wl
 
 
 @numba.njit(cache=True)

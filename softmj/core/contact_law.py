@@ -8,7 +8,8 @@ in 2D), shape (c, d); its end-of-step gap rate is y_n + rate. The conditions
     min(wnn p_n, y_n + rate)   and   alpha |p_t - proj(p_t - y_t / alpha)|,
 
 proj onto the disk of radius mu p_n (`residual`; wnn and alpha are per-contact compliances
-that scale forces into velocities). Its Newton linearization depends on each contact's
+that scale forces into velocities). The frames are `contact_frames`, the Delassus operator
+in them `local_delassus`. Its Newton linearization depends on each contact's
 status, read from the augmented forces (`statuses`): separated, sticking, or sliding along a
 direction (`newton_system`). Every function works on all contacts at once (numpy); the
 solvers (`softmj.core.delassus`) run their compiled twins (`softmj.core.contact_kernels`),
@@ -21,6 +22,52 @@ import numpy as np
 
 #: A contact's status in a Newton step (`statuses`); UNKNOWN asks for the augmented test.
 UNKNOWN, SEPARATED, STICKING, SLIDING = -1, 0, 1, 2
+
+
+def contact_frames(normal: np.ndarray) -> np.ndarray:
+    """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D of unit normals (c, dim),
+    shape (c, dim, dim).
+
+    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component (the first on a
+    tie), t2 = n x t1.
+    """
+    c, dim = normal.shape
+    frames = np.empty((c, dim, dim))
+    frames[:, 0] = normal
+    if dim == 2:
+        frames[:, 1, 0], frames[:, 1, 1] = -normal[:, 1], normal[:, 0]
+        return frames
+    # n x e_a has components (n_{a+2}, -n_{a+1}) at a+1, a+2 (cyclic) and 0 at a
+    axis = np.argmin(np.abs(normal), axis=1)
+    rows = np.arange(c)
+    after, second = (axis + 1) % 3, (axis + 2) % 3
+    t1 = np.zeros((c, 3))
+    t1[rows, after] = normal[rows, second]
+    t1[rows, second] = -normal[rows, after]
+    t1 /= np.sqrt(t1[:, 0] ** 2 + t1[:, 1] ** 2 + t1[:, 2] ** 2)[:, None]
+    frames[:, 1] = t1
+    # t2 = n x t1
+    x, y, z = normal.T
+    frames[:, 2, 0] = y * t1[:, 2] - z * t1[:, 1]
+    frames[:, 2, 1] = z * t1[:, 0] - x * t1[:, 2]
+    frames[:, 2, 2] = x * t1[:, 1] - y * t1[:, 0]
+    return frames
+
+
+def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """W (k, k) in contact frames (c, d, d):
+    Wl[i a, j b] = frames[i, a] . W[i, j] . frames[j, b].
+
+    As T W T^T = (T (T W)^T)^T with T block-diagonal (block i = frames[i]): twice each row
+    block of a C-order matrix turned by its frame, a stack of small contiguous products.
+    """
+    c, d = frames.shape[:2]
+    k = c * d
+
+    def turned(X: np.ndarray) -> np.ndarray:  # T X
+        return np.matmul(frames, X.reshape(c, d, k)).reshape(k, k)
+
+    return np.ascontiguousarray(turned(np.ascontiguousarray(turned(W).T)).T)
 
 
 def velocity(Wl: np.ndarray, y0: np.ndarray, p: np.ndarray) -> np.ndarray:

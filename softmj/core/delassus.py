@@ -42,6 +42,7 @@ import numpy as np
 
 from softmj.core import contact_kernels as kernels
 from softmj.core import contact_law as law
+from softmj.core.contact_kernels import contact_frames, local_delassus
 from softmj.core.dense import FactorMemo, factor_memo, least_squares, solve_on_memo
 
 #: Newton steps per attempt (the active-set start and each polish).
@@ -50,56 +51,10 @@ NEWTON_STEPS = 8
 HELD_COMPLIANCE = 1e-12
 
 
-def contact_frames(normal: np.ndarray) -> np.ndarray:
-    """Orthonormal frames with rows (n, t) in 2D or (n, t1, t2) in 3D of unit normals (c, dim),
-    shape (c, dim, dim).
-
-    In 3D, t1 = n x e / |n x e| with e the axis along n's smallest component (the first on a
-    tie), t2 = n x t1.
-    """
-    c, dim = normal.shape
-    frames = np.empty((c, dim, dim))
-    frames[:, 0] = normal
-    if dim == 2:
-        frames[:, 1, 0], frames[:, 1, 1] = -normal[:, 1], normal[:, 0]
-        return frames
-    # n x e_a has components (n_{a+2}, -n_{a+1}) at a+1, a+2 (cyclic) and 0 at a
-    axis = np.argmin(np.abs(normal), axis=1)
-    rows = np.arange(c)
-    after, second = (axis + 1) % 3, (axis + 2) % 3
-    t1 = np.zeros((c, 3))
-    t1[rows, after] = normal[rows, second]
-    t1[rows, second] = -normal[rows, after]
-    t1 /= np.sqrt(t1[:, 0] ** 2 + t1[:, 1] ** 2 + t1[:, 2] ** 2)[:, None]
-    frames[:, 1] = t1
-    # t2 = n x t1
-    x, y, z = normal.T
-    frames[:, 2, 0] = y * t1[:, 2] - z * t1[:, 1]
-    frames[:, 2, 1] = z * t1[:, 0] - x * t1[:, 2]
-    frames[:, 2, 2] = x * t1[:, 1] - y * t1[:, 0]
-    return frames
-
-
 def contact_dofs(nodes: np.ndarray, d: int) -> np.ndarray:
     """The d rows of each of these indices, index-major: [n0 d, n0 d + 1, ..., n1 d, ...]
     (the DOFs of contacts on nodes n, or the rows of contacts n in a local problem)."""
     return (np.asarray(nodes, np.int64)[:, None] * d + np.arange(d)).ravel()
-
-
-def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """W (k, k) in contact frames (c, d, d):
-    Wl[i a, j b] = frames[i, a] . W[i, j] . frames[j, b].
-
-    As T W T^T = (T (T W)^T)^T with T block-diagonal (block i = frames[i]): twice each row
-    block of a C-order matrix turned by its frame, a stack of small contiguous products.
-    """
-    c, d = frames.shape[:2]
-    k = c * d
-
-    def turned(X: np.ndarray) -> np.ndarray:  # T X
-        return np.matmul(frames, X.reshape(c, d, k)).reshape(k, k)
-
-    return np.ascontiguousarray(turned(np.ascontiguousarray(turned(W).T)).T)
 
 
 @dataclass
@@ -447,7 +402,7 @@ def solve_step(
     relative = step.w_free[step.dofs].reshape(c, d) - step.obstacle_velocity
     rate = np.maximum(step.gap / step.dt, -options.max_push_out)
     frames, Wl = _local_operator(step.W, step.normal, step.block_kept, state.local)
-    y0 = np.matmul(frames, relative[:, :, None])[:, :, 0]
+    y0 = np.matmul(frames, relative[:, :, None]).reshape(c, d)
     live = _live(Wl, d)
     forces = np.zeros((c, d))
     given = statuses[live]
@@ -461,7 +416,7 @@ def solve_step(
         rate, mu, nodes, warm = rate[live], mu[live], nodes[live], warm[live]
     redundant = bool((np.diff(np.sort(nodes)) == 0).any())
     problem = Delassus(Wl, y0, rate, mu, redundant, state.factor)
-    start = np.matmul(frames, warm[:, :, None])[:, :, 0]
+    start = np.matmul(frames, warm[:, :, None]).reshape(-1, d)
     p, y, sweeps, newton_steps, residual = _solve(
         problem,
         start,
