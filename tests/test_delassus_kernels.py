@@ -384,11 +384,11 @@ def test_newton_solves_reuse_the_kept_factor_while_key_and_matrix_stay_close() -
 def test_newton_solve_refines_on_the_kept_factor_while_that_costs_less_than_a_new_one() -> None:
     """A matrix moved so far that each correction gains only a factor 3-10 (the contraction
     rate, the spectral radius of I - A0^-1 A, computed with numpy) is still solved on the
-    kept factor when the corrections this takes are fewer than m / 8 (cheaper than factoring
+    kept factor when the corrections this takes are fewer than m / 20 (cheaper than factoring
     anew), to the same backward error; one moved past LAGGED_RATE is factored anew."""
-    m = 192
+    m = 320
     A, b, key, memo, E = _factored_spd(m, seed=11)
-    for scale, refined in ((1.2, True), (6.0, False)):
+    for scale, refined in ((1.5, True), (6.0, False)):
         moved = A + scale * (E + E.T)
         rate = np.abs(np.linalg.eigvals(np.eye(m) - np.linalg.solve(A, moved))).max()
         assert (0.1 < rate < dense.LAGGED_RATE) if refined else rate > dense.LAGGED_RATE

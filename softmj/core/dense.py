@@ -23,16 +23,17 @@ from scipy.linalg import blas, lapack
 
 #: A matrix of fewer unknowns is factored anew: there a factor costs less than the numpy
 #: calls of a refined solve (measured, 81 unknowns: a new factor and its solve 30 us, a
-#: solve refined on the kept factor 100 us; 300 unknowns: 540 us and 470 us).
+#: solve refined on the kept factor 100 us).
 LAGGED_MIN_UNKNOWNS = 128
 #: A Newton matrix for the same contacts and statuses as the factor kept from the last one
 #: (the next Newton step of a solve, or the next coupling step of a persistent contact set,
 #: whose matrix moves with the contact frames and, in 3D, the sliding directions) is solved
 #: on that factor by iterative refinement, with up to max(LAGGED_CORRECTIONS, m //
-#: LAGGED_UNKNOWNS_PER_CORRECTION) corrections for m unknowns (a correction, one triangular
-#: solve and one residual, costs about 4 m^2 flops; a new LU factor about 2 m^3 / 3, so m / 6
-#: corrections cost as much) ...
-LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 8
+#: LAGGED_UNKNOWNS_PER_CORRECTION) corrections for m unknowns: a correction (a product with
+#: A and LAPACK's triangular solves, with their numpy calls) costs about a twentieth of a new
+#: LU factor from 150 to 450 unknowns (measured: 150, 18 us and 130 us; 300, 45 us and
+#: 700 us) ...
+LAGGED_CORRECTIONS, LAGGED_UNKNOWNS_PER_CORRECTION = 3, 20
 #: ... until the backward error |b - A x| / (|A| |x| + |b|) (max norms) is below this (a
 #: direct solve reaches about 1e-16); the matrix is factored anew when the errors' rate
 #: (each correction's error over the last) predicts that the corrections left will not get
