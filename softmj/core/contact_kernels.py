@@ -79,18 +79,26 @@ def local_delassus(W: np.ndarray, frames: np.ndarray) -> np.ndarray:
         s = i * d
         for a in range(d):
             out = Wl[s + a]
-            for column in range(k):
-                total = 0.0
-                for b in range(d):
-                    total += frames[i, a, b] * W[s + b, column]
-                left[column] = total
-            for j in range(c):
-                t = j * d
-                for e in range(d):
-                    total = 0.0
-                    for b in range(d):
-                        total += left[t + b] * frames[j, e, b]
-                    out[t + e] = total
+            if d == 2:
+                f0, f1 = frames[i, a, 0], frames[i, a, 1]
+                r0, r1 = W[s], W[s + 1]
+                for column in range(k):
+                    left[column] = f0 * r0[column] + f1 * r1[column]
+                for j in range(c):
+                    t = j * d
+                    x, y = left[t], left[t + 1]
+                    out[t] = x * frames[j, 0, 0] + y * frames[j, 0, 1]
+                    out[t + 1] = x * frames[j, 1, 0] + y * frames[j, 1, 1]
+            else:
+                f0, f1, f2 = frames[i, a, 0], frames[i, a, 1], frames[i, a, 2]
+                r0, r1, r2 = W[s], W[s + 1], W[s + 2]
+                for column in range(k):
+                    left[column] = f0 * r0[column] + f1 * r1[column] + f2 * r2[column]
+                for j in range(c):
+                    t = j * d
+                    x, y, z = left[t], left[t + 1], left[t + 2]
+                    for b in range(3):
+                        out[t + b] = x * frames[j, b, 0] + y * frames[j, b, 1] + z * frames[j, b, 2]
     return Wl
 
 
