@@ -5,7 +5,8 @@ The contact problems of a co-simulation are small (tens of contacts) and solved 
 in one or two Newton steps, so vectorized numpy spends its time in per-call overhead: a
 numpy Newton step makes about a hundred calls of a few microseconds each, several times
 the work itself (the bundled 5x5x5 grasp-lift demo ran 2.5x slower per step with the whole
-solve in numpy). The per-contact work of a Newton step is therefore compiled here, as plain
+solve in numpy; the numpy Newton system of 27 contacts takes 180 us, compiled 9 us). The
+per-contact work of a solve is therefore compiled here, as plain
 loops over contacts with array arguments: the contact frames and the Delassus operator in
 them, each contact's status, the Newton system of the contacts not separated
 (`newton_system`) and the step's update, the projection on the friction cones and the

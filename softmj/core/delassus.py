@@ -28,9 +28,10 @@ residual, statuses and Newton rows are `softmj.core.contact_law`):
 Both stop on the natural-map residual in velocity units, below rtol times the problem's
 velocity scale.
 
-The solvers' logic is numpy and scipy; the per-contact loops they run (statuses, the Newton
-system, projection, residual, the PGS sweep) are compiled (`softmj.core.contact_kernels`,
-which says why), twins of plain functions (`softmj.core.contact_law`'s numpy ones).
+The solvers' logic is numpy and scipy; the per-contact loops they run (the frames and the
+operator in them, statuses, the Newton system and update, projection, residual, the PGS
+sweep) are compiled (`softmj.core.contact_kernels`, which says why), twins of plain
+functions (`softmj.core.contact_law`'s numpy ones).
 """
 
 from __future__ import annotations
