@@ -1,12 +1,16 @@
-"""The compiled contact kernels against the definitions they implement.
+"""The contact search against the definitions it implements, and its compiled kernel against
+its numpy twin.
 
 `find_candidates` (softmj.coupling.detect) must give exactly what its docstring defines, written
 here in plain numpy on top of the public signed distances: speed-grown margin per geom, nodes
 closer than it (ellipsoids: within their grown bounding sphere), normals from the obstacle into
 the body in the core frame (2D: in-plane part renormalized, mostly out-of-plane ones dropped),
 surface velocity v + w x (x - origin), friction max(geom, body), geom by geom then node by node.
-This also guards against a stale numba cache: detect's cached kernels embed the primitives of
-softmj.core.shapes, and numba only re-compiles a kernel when its own file changes.
+The compiled pair search (softmj.core.detection_compiled, for shapes without hulls) must give
+what the numpy one (softmj.core.detection.search_pairs) gives, to round-off, on random shapes of
+every primitive kind, moving, in 2D and 3D; and so must the compiled clearance check. This
+also guards against a stale numba cache: the compiled kernels embed softmj.core.shapes' kind
+codes, and the cache is keyed on the modules that import numba only.
 
 The primitives' tie rules (centre of a sphere, axis of a capsule or cylinder, interior of a box,
 centre of an ellipsoid) and per-point sizes are checked on the public functions.
@@ -19,6 +23,16 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
+from softmj.core import detection_compiled
+from softmj.core.detection import (
+    Clearance,
+    ShapeMotion,
+    ShapeTable,
+    bounding_radius,
+    clear_since,
+    search_pairs,
+    stays_clear,
+)
 from softmj.core.placement import Placement, rotation_about
 from softmj.core.shapes import (
     KINDS,
@@ -178,3 +192,95 @@ def test_per_point_sizes_equal_one_call_per_point() -> None:
             d, n = one(i)
             assert distance[i] == d[0]
             np.testing.assert_array_equal(normal[i], n[0])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_pair_search_equals_its_numpy_twin(dim: int) -> None:
+    rng = np.random.default_rng(10 + dim)
+    primitives = [kind for kind in KINDS if kind != "convex"]
+    hits = 0
+    for trial in range(40):
+        kinds = [primitives[(trial + i) % len(primitives)] for i in range(4)]
+        sizes = rng.uniform(0.01, 0.04, (4, 3))
+        table = ShapeTable.of(
+            kinds,
+            sizes,
+            rng.uniform(0.1, 1.0, 4),
+            [bounding_radius(kind, size) for kind, size in zip(kinds, sizes, strict=True)],
+            [None] * 4,
+        )
+        rotation = np.array([rotation_about(rng.normal(size=3), rng.uniform(0, 3)) for _ in kinds])
+        motion = ShapeMotion(
+            rng.normal(size=(4, 3)) * 0.02,
+            rotation,
+            rng.normal(size=(4, 3)),
+            rng.normal(size=(4, 3)),
+        )
+        points, moving = rng.normal(size=(150, 3)) * 0.03, rng.normal(size=(150, dim))
+        margin, dt = rng.uniform(1e-3, 3e-3), 1e-3
+        frame = np.eye(3) if dim == 3 else rotation_about(rng.normal(size=3), 1.0)[:, :2]
+        expected = search_pairs(table, motion, points, moving, margin, dt, frame)
+        found = detection_compiled.search_pairs(
+            points,
+            moving,
+            motion.position,
+            motion.rotation,
+            motion.linear,
+            motion.angular,
+            table.kinds,
+            table.sizes,
+            table.lower,
+            table.upper,
+            table.rbound,
+            margin,
+            dt,
+            frame.copy(),
+            MIN_IN_PLANE,
+        )
+        for name, a, b, tol in zip(
+            ("slots", "node", "gap", "normal", "velocity", "clearance"),
+            found,
+            expected,
+            (0, 0, 1e-15, 1e-12, 1e-13, 1e-15),
+            strict=True,
+        ):
+            np.testing.assert_allclose(a, b, rtol=0, atol=tol, err_msg=name)
+        hits += found[0].size
+    assert hits > 100
+
+
+def test_compiled_clearance_check_equals_its_numpy_twin() -> None:
+    """`stays_clear` (compiled) and `clear_since` (numpy) agree, both ways, on random moves of
+    random nodes and shapes (planes turned or not), and when the nodes are not those cleared."""
+    rng = np.random.default_rng(7)
+    outcomes = []
+    for trial in range(200):
+        kinds = [KINDS[(trial + i) % (len(KINDS) - 1)] for i in range(3)]
+        sizes = rng.uniform(0.01, 0.04, (3, 3))
+        table = ShapeTable.of(
+            kinds,
+            sizes,
+            np.ones(3),
+            [bounding_radius(kind, size) for kind, size in zip(kinds, sizes, strict=True)],
+            [None] * 3,
+        )
+        axes = np.array([rotation_about(rng.normal(size=3), rng.uniform(0, 3)) for _ in kinds])
+        then = ShapeMotion(rng.normal(size=(3, 3)), axes, np.zeros((3, 3)), np.zeros((3, 3)))
+        nodes, points = rng.permutation(50)[:30], rng.normal(size=(30, 3))
+        clearance = Clearance(rng.uniform(0.0, 0.05, 3), nodes, points, then)
+        scale = 10.0 ** rng.uniform(-5, -2)
+        turn = rotation_about(rng.normal(size=3), scale) if trial % 3 else np.eye(3)
+        now = ShapeMotion(
+            then.position + rng.normal(size=(3, 3)) * scale,
+            turn @ then.rotation,
+            rng.normal(size=(3, 3)) * scale * 100,
+            rng.normal(size=(3, 3)) * scale * 100,
+        )
+        moved = points + rng.normal(size=points.shape) * scale
+        same = nodes if trial % 7 else nodes[::-1].copy()
+        moving = rng.normal(size=(30, 3)) * scale * 100
+        args = (clearance, table, now, same, moved, moving, 1e-3, 1e-3)
+        expected = clear_since(*args)
+        assert stays_clear(*args) == expected
+        outcomes.append(expected)
+    assert 20 < sum(outcomes) < 180

@@ -1,8 +1,9 @@
 """Rigid obstacles for core-only simulations (no MuJoCo): shapes moving with a constant twist.
 
 `StaticObstacle` is a shape of `softmj.core.shapes` posed in the world; `ObstacleContact` is the
-`contact` callback of `Implicit.step` that detects a body's boundary nodes near obstacles and
-solves them with a `softmj.core.contact.ContactSolver`:
+`contact` callback of `Implicit.step` that detects a body's boundary nodes near obstacles (by
+softmj.core.detection, as the coupling does for MuJoCo's geoms) and solves them with a
+`softmj.core.contact.ContactSolver`:
 
     contact = ObstacleContact(body, [StaticObstacle(kind="plane")], margin=1e-3)
     state, _ = sim.integrator.step(sim.problem, sim.state, sim.dt, contact=contact)
@@ -18,8 +19,9 @@ from typing import Literal
 import numpy as np
 
 from softmj.core.body import Body
-from softmj.core.contact import ContactResult, ContactSet, ContactSolver, candidates
+from softmj.core.contact import ContactResult, ContactSet, ContactSolver
 from softmj.core.contact_contract import solve_within_tolerance
+from softmj.core.detection import ShapeMotion, ShapeTable, bounding_radius, find_contacts
 from softmj.core.integrators.implicit import StepContext
 from softmj.core.shapes import (
     Hull,
@@ -127,16 +129,17 @@ class StaticObstacle:
 class ObstacleContact:
     """The `contact` callback of `Implicit.step` for rigid `StaticObstacle`s.
 
-    Each step it tests the body's boundary nodes at their current positions
-    (mesh.points + u) against every obstacle, keeps those with gap < margin and solves them with
-    a `ContactSolver` held to its tolerance (`softmj.core.contact_contract`: ContactSolveError
-    if it misses); it returns the contact force on the body [N], shape (n_dofs,), and keeps
-    the full `ContactResult` in `last`.
+    Each step it tests the body's boundary nodes at their current positions (mesh.points + u)
+    against every obstacle, keeps those with gap < margin (not grown with the speeds: see
+    `margin`) and solves them with a `ContactSolver` held to its tolerance
+    (`softmj.core.contact_contract`: ContactSolveError if it misses); it returns the contact
+    force on the body [N], shape (n_dofs,), and keeps the full `ContactResult` in `last`.
 
     A 2D body lives in a plane of the 3D world: plane "xz" (default, MuJoCo's convention)
     maps body (x, y) to world (x, 0, y), "xy" to (x, y, 0). The shapes are sliced by that
-    plane; normals and velocities are projected back onto it (normals renormalized), which is
-    exact for shapes symmetric about the plane, such as one centred on it.
+    plane; normals and velocities are projected back onto it (normals renormalized, those
+    mostly out of the plane dropped: softmj.core.detection), which is exact for shapes
+    symmetric about the plane, such as one centred on it.
 
     Args:
         body: the soft body.
@@ -160,47 +163,43 @@ class ObstacleContact:
         self.body = body
         self.obstacles = tuple(obstacles)
         self.margin = positive(margin, "contact margin", ContactError)
-        self.axes = np.arange(3) if body.dim == 3 else np.array([0, 2] if plane == "xz" else [0, 1])
+        axes = np.arange(3) if body.dim == 3 else np.array([0, 2] if plane == "xz" else [0, 1])
+        self.frame = np.eye(3)[:, axes]  # world = frame @ body coordinates
+        self.shapes = ShapeTable.of(
+            [obstacle.kind for obstacle in self.obstacles],
+            [obstacle.size for obstacle in self.obstacles],
+            [obstacle.friction for obstacle in self.obstacles],
+            [bounding_radius(o.kind, o.size, o.hull) for o in self.obstacles],
+            [obstacle.hull for obstacle in self.obstacles],
+        )
         self.solver = solver if solver is not None else ContactSolver()
-        self.boundary = body.mesh.boundary_nodes()
+        self.boundary = np.asarray(body.mesh.boundary_nodes(), dtype=np.int64)
         self.last: ContactResult | None = None
 
     def detect(self, u: np.ndarray, t: float) -> ContactSet:
         """Contacts of the boundary nodes at displacement u [m] (n_dofs,) and time t [s]."""
-        dim = self.body.dim
         nodes = self.boundary
-        positions = self.body.mesh.points[nodes] + u.reshape(-1, dim)[nodes]
-        world = np.zeros((nodes.size, 3))
-        world[:, self.axes] = positions
-        parts = []
-        for index, obstacle in enumerate(self.obstacles):
-            distance, normal, velocity = obstacle.query(world, t, self.margin)
-            near = candidates(distance, self.margin)
-            normal = normal[near][:, self.axes]
-            length = np.linalg.norm(normal, axis=1)
-            keep = length > 1e-12
-            near, normal = near[keep], normal[keep] / length[keep, None]
-            parts.append(
-                (
-                    nodes[near],
-                    normal,
-                    distance[near],
-                    velocity[near][:, self.axes],
-                    np.full(near.size, obstacle.friction),
-                    np.full(near.size, index),
-                )
-            )
-        if not parts:
-            return ContactSet.empty(dim)
-        columns = [np.concatenate(column) for column in zip(*parts, strict=True)]
-        return ContactSet(
-            nodes=columns[0],
-            normal=columns[1].reshape(-1, dim),
-            gap=columns[2],
-            obstacle_velocity=columns[3].reshape(-1, dim),
-            friction=columns[4],
-            obstacle=columns[5],
+        positions = self.body.mesh.points[nodes] + u.reshape(-1, self.body.dim)[nodes]
+        poses = [obstacle.pose(t) for obstacle in self.obstacles]
+        motion = ShapeMotion(
+            np.array([pose[0] for pose in poses]).reshape(-1, 3),
+            np.array([pose[1] for pose in poses]).reshape(-1, 3, 3),
+            np.array([obstacle.linear_velocity for obstacle in self.obstacles]).reshape(-1, 3),
+            np.array([obstacle.angular_velocity for obstacle in self.obstacles]).reshape(-1, 3),
         )
+        # dt = 0: the margin as given (the caller sizes it for the speeds), speeds unused
+        still = np.zeros((nodes.size, self.body.dim))
+        found, _ = find_contacts(
+            self.shapes,
+            motion,
+            nodes,
+            positions @ self.frame.T,
+            still,
+            self.frame,
+            self.margin,
+            0.0,
+        )
+        return found
 
     def __call__(self, context: StepContext) -> np.ndarray:
         contacts = self.detect(context.state.u, context.t0)

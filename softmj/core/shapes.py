@@ -11,19 +11,16 @@ ellipsoid (see `ellipsoid_distance`). Points in a tie (the centre of a sphere or
 of a cylinder) get one valid choice, each function's docstring says which; a NaN coordinate
 gives a NaN distance.
 
-The primitives are compiled (numba): `point_distance` is the one implementation of each formula,
-for one point and a kind code (`KIND_CODES`), so that the contact search
-(softmj.coupling.detect) calls it inside its own compiled loop over (geom, node) pairs, where
-per-call numpy overhead dominated; the public functions loop it over points and take scalar or
-per-point sizes. Convex hulls are rare and stay numpy.
+The primitives are vectorized numpy over points with per-point sizes (`PRIMITIVES`, by the
+kind codes of `KIND_CODES`), so that the contact search (softmj.core.detection) measures all
+the (shape, node) pairs of one kind in one call; the public functions take scalar or
+per-point sizes.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
@@ -32,7 +29,7 @@ from softmj.errors import ContactError
 #: Primitive kinds `signed_distance` knows; "convex" needs vertices.
 KINDS = ("plane", "sphere", "capsule", "box", "cylinder", "ellipsoid", "convex")
 
-#: Integer code of each kind for the compiled kernels: its index in `KINDS`.
+#: Integer code of each kind (tables of shapes, `PRIMITIVES`): its index in `KINDS`.
 KIND_CODES = {kind: code for code, kind in enumerate(KINDS)}
 PLANE, SPHERE, CAPSULE, BOX, CYLINDER, ELLIPSOID, CONVEX = range(len(KINDS))
 
@@ -68,146 +65,133 @@ def check_size(kind: str, size: object) -> np.ndarray:
     return array
 
 
-# Compiled kernels: one point, returning (distance, nx, ny, nz) -----------------------------
+# The primitives, vectorized: points (n, 3) and per-point sizes (n, 3) -----------------------
 
 
-@numba.njit(cache=True)
-def _sign(x: float) -> float:
-    """+1 for x >= 0, -1 otherwise (a sign that never returns 0)."""
-    return 1.0 if x >= 0.0 else -1.0
+def _sign(x: np.ndarray) -> np.ndarray:
+    """+1 where x >= 0, -1 elsewhere (a sign that never returns 0)."""
+    return np.where(x >= 0.0, 1.0, -1.0)
 
 
-@numba.njit(cache=True)
-def _positive(x: float) -> float:
-    """max(x, 0), NaN kept (as np.maximum)."""
-    return 0.0 if x <= 0.0 else x
+def _unit(vectors: tuple[np.ndarray, ...], norm: np.ndarray, fallback: tuple[float, ...]):
+    """The columns `vectors` (each (n,)) divided by `norm` (n,) as a normal (n, 3); where
+    norm is 0, the `fallback` direction (NaN norms give NaN normals)."""
+    nonzero = norm != 0.0
+    safe = np.where(nonzero, norm, 1.0)
+    return np.stack(
+        [np.where(nonzero, v / safe, f) for v, f in zip(vectors, fallback, strict=True)], axis=1
+    )
 
 
-@numba.njit(cache=True)
-def _sphere(radius: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+def _plane(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance z, normal +z."""
+    normal = np.zeros_like(p)
+    normal[:, 2] = 1.0
+    return p[:, 2].copy(), normal
+
+
+def _sphere(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """|p| - r, normal p / |p| (+z at the centre)."""
-    norm = math.sqrt(x * x + y * y + z * z)
-    if norm != 0.0:
-        return norm - radius, x / norm, y / norm, z / norm
-    return norm - radius, 0.0, 0.0, 1.0
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    norm = np.sqrt(x * x + y * y + z * z)
+    return norm - size[:, 0], _unit((x, y, z), norm, (0.0, 0.0, 1.0))
 
 
-@numba.njit(cache=True)
-def _capsule(
-    radius: float, half_length: float, x: float, y: float, z: float
-) -> tuple[float, float, float, float]:
+def _capsule(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance to the segment z in [-half_length, half_length] minus the radius (+x on it)."""
-    w = z - min(max(z, -half_length), half_length)
-    norm = math.sqrt(x * x + y * y + w * w)
-    if norm != 0.0:
-        return norm - radius, x / norm, y / norm, w / norm
-    return norm - radius, 1.0, 0.0, 0.0
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    half = size[:, 1]
+    w = z - np.minimum(np.maximum(z, -half), half)
+    norm = np.sqrt(x * x + y * y + w * w)
+    return norm - size[:, 0], _unit((x, y, w), norm, (1.0, 0.0, 0.0))
 
 
-@numba.njit(cache=True)
-def _box(
-    hx: float, hy: float, hz: float, x: float, y: float, z: float
-) -> tuple[float, float, float, float]:
+def _box(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact box SDF: |max(q, 0)| outside, max(q) inside, q = |p| - half.
 
     Inside, the normal is that of the first face reaching max(q), sign +1 for a coordinate >= 0.
     """
-    qx, qy, qz = abs(x) - hx, abs(y) - hy, abs(z) - hz
-    ox, oy, oz = _positive(qx), _positive(qy), _positive(qz)
-    norm = math.sqrt(ox * ox + oy * oy + oz * oz)
-    if norm != 0.0:
-        return norm, _sign(x) * ox / norm, _sign(y) * oy / norm, _sign(z) * oz / norm
-    if qx >= qy and qx >= qz:
-        return qx, _sign(x), 0.0, 0.0
-    if qy >= qz:
-        return qy, 0.0, _sign(y), 0.0
-    return qz, 0.0, 0.0, _sign(z)
+    q = np.abs(p) - size
+    o = np.maximum(q, 0.0)
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    norm = np.sqrt(ox * ox + oy * oy + oz * oz)
+    sign = _sign(p)
+    outside = norm != 0.0
+    face = np.where(
+        (q[:, 0] >= q[:, 1]) & (q[:, 0] >= q[:, 2]), 0, np.where(q[:, 1] >= q[:, 2], 1, 2)
+    )
+    rows = np.arange(len(p))
+    inner = np.zeros_like(p)
+    inner[rows, face] = sign[rows, face]
+    safe = np.where(outside, norm, 1.0)[:, None]
+    normal = np.where(outside[:, None], sign * o / safe, inner)
+    return np.where(outside, norm, q[rows, face]), normal
 
 
-@numba.njit(cache=True)
-def _cylinder(
-    radius: float, half_height: float, x: float, y: float, z: float
-) -> tuple[float, float, float, float]:
+def _cylinder(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact cylinder SDF on q = (rho - r, |z| - h), rho the distance to the z axis.
 
     The radial direction on the axis is +x; inside, the side wins a tie with a cap.
     """
-    rho = math.sqrt(x * x + y * y)
-    rx, ry = (x / rho, y / rho) if rho > 0.0 else (1.0, 0.0)
-    q0, q1 = rho - radius, abs(z) - half_height
-    o0, o1 = _positive(q0), _positive(q1)
-    norm = math.sqrt(o0 * o0 + o1 * o1)
-    if norm != 0.0:
-        return norm, o0 * rx / norm, o0 * ry / norm, o1 * _sign(z) / norm
-    if q0 >= q1:
-        return q0, rx, ry, 0.0
-    return q1, 0.0, 0.0, _sign(z)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    rho = np.sqrt(x * x + y * y)
+    off_axis = rho > 0.0
+    safe_rho = np.where(off_axis, rho, 1.0)
+    rx, ry = np.where(off_axis, x / safe_rho, 1.0), np.where(off_axis, y / safe_rho, 0.0)
+    q0, q1 = rho - size[:, 0], np.abs(z) - size[:, 1]
+    o0, o1 = np.maximum(q0, 0.0), np.maximum(q1, 0.0)
+    norm = np.sqrt(o0 * o0 + o1 * o1)
+    outside = norm != 0.0
+    safe = np.where(outside, norm, 1.0)
+    side = q0 >= q1
+    sz = _sign(z)
+    normal = np.stack(
+        [
+            np.where(outside, o0 * rx / safe, np.where(side, rx, 0.0)),
+            np.where(outside, o0 * ry / safe, np.where(side, ry, 0.0)),
+            np.where(outside, o1 * sz / safe, np.where(side, 0.0, sz)),
+        ],
+        axis=1,
+    )
+    return np.where(outside, norm, np.where(side, q0, q1)), normal
 
 
-@numba.njit(cache=True)
-def _ellipsoid(
-    a: float, b: float, c: float, x: float, y: float, z: float
-) -> tuple[float, float, float, float]:
+def _ellipsoid(size: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Approximate ellipsoid SDF k0 (k0 - 1) / k1 (see `ellipsoid_distance`)."""
-    sx, sy, sz = x / a, y / b, z / c
-    k0 = math.sqrt(sx * sx + sy * sy + sz * sz)
-    gx, gy, gz = x / (a * a), y / (b * b), z / (c * c)
-    k1 = math.sqrt(gx * gx + gy * gy + gz * gz)
-    if k1 != 0.0:
-        return k0 * (k0 - 1.0) / k1, gx / k1, gy / k1, gz / k1
-    if a <= b and a <= c:
-        return -a, 1.0, 0.0, 0.0
-    if b <= c:
-        return -b, 0.0, 1.0, 0.0
-    return -c, 0.0, 0.0, 1.0
+    s = p / size
+    g = p / (size * size)
+    sx, sy, sz, gx, gy, gz = s[:, 0], s[:, 1], s[:, 2], g[:, 0], g[:, 1], g[:, 2]
+    k0 = np.sqrt(sx * sx + sy * sy + sz * sz)
+    k1 = np.sqrt(gx * gx + gy * gy + gz * gz)
+    a, b, c = size[:, 0], size[:, 1], size[:, 2]
+    shortest = np.where((a <= b) & (a <= c), 0, np.where(b <= c, 1, 2))
+    rows = np.arange(len(p))
+    centre = np.zeros_like(p)
+    centre[rows, shortest] = 1.0
+    away = k1 != 0.0
+    safe = np.where(away, k1, 1.0)
+    normal = np.where(away[:, None], g / safe[:, None], centre)
+    return np.where(away, k0 * (k0 - 1.0) / safe, -size[rows, shortest]), normal
 
 
-@numba.njit(cache=True)
-def point_distance(
-    kind: int, s0: float, s1: float, s2: float, x: float, y: float, z: float
-) -> tuple[float, float, float, float]:
-    """Signed distance and outward normal (distance, nx, ny, nz) of the local point (x, y, z)
-    to the primitive `kind` (a `KIND_CODES` value, not CONVEX) of MuJoCo size (s0, s1, s2).
-
-    Compiled; callable from other numba kernels. An unknown code gives NaN.
-    """
-    if kind == PLANE:
-        return z, 0.0, 0.0, 1.0
-    if kind == SPHERE:
-        return _sphere(s0, x, y, z)
-    if kind == CAPSULE:
-        return _capsule(s0, s1, x, y, z)
-    if kind == BOX:
-        return _box(s0, s1, s2, x, y, z)
-    if kind == CYLINDER:
-        return _cylinder(s0, s1, x, y, z)
-    if kind == ELLIPSOID:
-        return _ellipsoid(s0, s1, s2, x, y, z)
-    return np.nan, np.nan, np.nan, np.nan
-
-
-@numba.njit(cache=True)
-def _distances(kind: int, sizes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`point_distance` over points (n, 3); sizes (1, 3) for all points or (n, 3) per point."""
-    n = points.shape[0]
-    per_point = sizes.shape[0] > 1
-    distance = np.empty(n)
-    normal = np.empty((n, 3))
-    for i in range(n):
-        j = i if per_point else 0
-        distance[i], normal[i, 0], normal[i, 1], normal[i, 2] = point_distance(
-            kind, sizes[j, 0], sizes[j, 1], sizes[j, 2], points[i, 0], points[i, 1], points[i, 2]
-        )
-    return distance, normal
+#: The primitive of each kind code (not CONVEX), on points (n, 3) and sizes (n, 3).
+PRIMITIVES = {
+    PLANE: _plane,
+    SPHERE: _sphere,
+    CAPSULE: _capsule,
+    BOX: _box,
+    CYLINDER: _cylinder,
+    ELLIPSOID: _ellipsoid,
+}
 
 
 def _evaluate(kind: int, size: object, points: object) -> tuple[np.ndarray, np.ndarray]:
-    """`_distances` of points (n, 3) with `size` (3,) for all points or (n, 3) per point."""
-    points = np.ascontiguousarray(_points(points))
-    size = np.asarray(size, dtype=float)
-    sizes = np.empty((len(points) if size.ndim > 1 else 1, 3))
-    sizes[:] = size
-    return _distances(kind, sizes, points)
+    """The primitive `kind` at points (n, 3) with `size` (3,) for all points or (n, 3) per
+    point."""
+    points = _points(points)
+    sizes = np.empty((len(points), 3))
+    sizes[:] = np.asarray(size, dtype=float)
+    return PRIMITIVES[kind](sizes, points)
 
 
 def _entries(*entries: float | np.ndarray) -> np.ndarray:
