@@ -20,9 +20,9 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import mujoco
-import numba
 import numpy as np
 
+from softmj.core.detection import cross
 from softmj.core.shapes import Hull
 from softmj.errors import CouplingError, DivergenceError
 
@@ -226,9 +226,8 @@ class MujocoSide:
         """Positions (g, 3) [m], axes as columns (g, 3, 3), angular (g, 3) [rad/s] and linear
         (g, 3) [m/s] velocities at their origins of geoms `ids` (on bodies `bodies`), world:
         the velocities are what `geom_velocity` gives, for many at once. Geoms on no mocap
-        body can also be read by a compiled caller straight from `geom_frames` (the MjData
-        views geom_xpos, geom_xmat, cvel, subtree_com and the bodies' roots) with
-        `frame_motion`."""
+        body can also be read straight from `geom_frames` (the MjData views geom_xpos,
+        geom_xmat, cvel, subtree_com and the bodies' roots) with `frame_motion`."""
         d = self.data
         return self._frames(d.geom_xpos, d.geom_xmat, ids, bodies, self.geom_velocity)
 
@@ -255,7 +254,7 @@ class MujocoSide:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Frames ids of `positions` (.., 3) and `axes` (.., 9) on `bodies`, moving with them:
         velocities from cvel (the velocity about each tree's centre of mass, as
-        mj_objectVelocity) in one compiled pass; under a mocap body from `velocity(id)`."""
+        mj_objectVelocity) for all at once; under a mocap body from `velocity(id)`."""
         d = self.data
         position, rotation, angular, linear = frame_motion(
             positions, axes, d.cvel, d.subtree_com, self._roots, ids, bodies
@@ -439,41 +438,26 @@ class MujocoSide:
         return f" (joint {name!r})" if name else ""
 
 
-@numba.njit(cache=True)
 def _settled(qpos: np.ndarray, qvel: np.ndarray, counts: np.ndarray, watched: np.ndarray) -> bool:
     """True if qpos and qvel are finite and none of the `watched` warnings was counted."""
-    for i in range(watched.size):
-        if counts[watched[i]] != 0:
-            return False
-    total = 0.0
-    for i in range(qpos.size):
-        total += qpos[i]
-    for i in range(qvel.size):
-        total += qvel[i]
-    return math.isfinite(total) or bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
+    if counts.take(watched).any():
+        return False
+    return bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
 
 
-@numba.njit(cache=True)
 def _write_rows(
     xfrc: np.ndarray, wrenches: np.ndarray, last_rows: np.ndarray, rows: np.ndarray
 ) -> bool:
     """xfrc[b] = wrenches[b] for the rows b that are nonzero now (rows[b], set here) or were
     last time (last_rows[b]); False, writing nothing, if a wrench is not finite."""
-    for b in range(wrenches.shape[0]):
-        for j in range(6):
-            if not math.isfinite(wrenches[b, j]):
-                return False
-    for b in range(wrenches.shape[0]):
-        rows[b] = False
-        for j in range(6):
-            rows[b] = rows[b] or wrenches[b, j] != 0.0
-        if rows[b] or last_rows[b]:
-            for j in range(6):
-                xfrc[b, j] = wrenches[b, j]
+    if not np.isfinite(wrenches).all():
+        return False
+    np.any(wrenches != 0.0, axis=1, out=rows)
+    written = rows | last_rows
+    xfrc[written] = wrenches[written]
     return True
 
 
-@numba.njit(cache=True)
 def frame_motion(
     xpos: np.ndarray,
     xmat: np.ndarray,
@@ -486,21 +470,12 @@ def frame_motion(
     """Position, axes (3, 3), angular and linear velocity of frames ids[i] (of xpos, xmat: geoms'
     or bodies') on bodies[i]: cvel[b] = [w, v] is the velocity about com[roots[b]] (MuJoCo's
     cvel), so the origin p moves at v + w x (p - com)."""
-    g = ids.size
-    position, rotation = np.empty((g, 3)), np.empty((g, 3, 3))
-    angular, linear = np.empty((g, 3)), np.empty((g, 3))
-    for i in range(g):
-        b, p, c = bodies[i], xpos[ids[i]], com[roots[bodies[i]]]
-        for r in range(3):
-            position[i, r] = p[r]
-            for q in range(3):
-                rotation[i, r, q] = xmat[ids[i], 3 * r + q]
-        wx, wy, wz = cvel[b, 0], cvel[b, 1], cvel[b, 2]
-        rx, ry, rz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
-        angular[i, 0], angular[i, 1], angular[i, 2] = wx, wy, wz
-        linear[i, 0] = cvel[b, 3] + wy * rz - wz * ry
-        linear[i, 1] = cvel[b, 4] + wz * rx - wx * rz
-        linear[i, 2] = cvel[b, 5] + wx * ry - wy * rx
+    position = xpos.take(ids, axis=0)
+    rotation = xmat.take(ids, axis=0).reshape(-1, 3, 3)
+    velocity = cvel.take(bodies, axis=0)
+    angular = velocity[:, :3]
+    arms = position - com.take(roots.take(bodies), axis=0)
+    linear = velocity[:, 3:] + cross(angular, arms)
     return position, rotation, angular, linear
 
 
