@@ -8,7 +8,8 @@ the body in the core frame (2D: in-plane part renormalized, mostly out-of-plane 
 surface velocity v + w x (x - origin), friction max(geom, body), geom by geom then node by node.
 The compiled pair search (softmj.core.detection_compiled, for shapes without hulls) must give
 what the numpy one (softmj.core.detection.search_pairs) gives, to round-off, on random shapes of
-every primitive kind, moving, in 2D and 3D; and so must the compiled clearance check. This
+every primitive kind, moving, in 2D and 3D; and so must the compiled clearance check and the
+compiled reading of MuJoCo frames' motion (softmj.coupling.frames_compiled). This
 also guards against a stale numba cache: the compiled kernels embed softmj.core.shapes' kind
 codes, and the cache is keyed on the modules that import numba only.
 
@@ -46,7 +47,7 @@ from softmj.core.shapes import (
     sphere_distance,
 )
 from softmj.coupling.detect import MIN_IN_PLANE, GeomStates, find_candidates
-from softmj.coupling.mujoco_side import GeomInfo
+from softmj.coupling.mujoco_side import GeomInfo, frame_motion, frame_motion_numpy
 
 
 class GeomState(NamedTuple):
@@ -284,3 +285,15 @@ def test_compiled_clearance_check_equals_its_numpy_twin() -> None:
         assert stays_clear(*args) == expected
         outcomes.append(expected)
     assert 20 < sum(outcomes) < 180
+
+
+def test_compiled_frame_motion_equals_its_numpy_twin() -> None:
+    rng = np.random.default_rng(3)
+    nbody, nframe = 6, 9
+    xpos, xmat = rng.normal(size=(nframe, 3)), rng.normal(size=(nframe, 9))
+    cvel, com = rng.normal(size=(nbody, 6)), rng.normal(size=(nbody, 3))
+    roots = np.array([0, 1, 1, 3, 3, 3], dtype=np.int64)
+    ids, bodies = rng.permutation(nframe)[:5], rng.integers(0, nbody, 5)
+    args = (xpos, xmat, cvel, com, roots, ids, bodies)
+    for found, expected in zip(frame_motion(*args), frame_motion_numpy(*args), strict=True):
+        np.testing.assert_allclose(found, expected, rtol=0, atol=1e-15)

@@ -24,6 +24,7 @@ import numpy as np
 
 from softmj.core.detection import cross
 from softmj.core.shapes import Hull
+from softmj.coupling.frames_compiled import frame_motion
 from softmj.errors import CouplingError, DivergenceError
 
 logger = logging.getLogger(__name__)
@@ -254,7 +255,7 @@ class MujocoSide:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Frames ids of `positions` (.., 3) and `axes` (.., 9) on `bodies`, moving with them:
         velocities from cvel (the velocity about each tree's centre of mass, as
-        mj_objectVelocity) for all at once; under a mocap body from `velocity(id)`."""
+        mj_objectVelocity) in one compiled pass; under a mocap body from `velocity(id)`."""
         d = self.data
         position, rotation, angular, linear = frame_motion(
             positions, axes, d.cvel, d.subtree_com, self._roots, ids, bodies
@@ -452,13 +453,12 @@ def _write_rows(
     last time (last_rows[b]); False, writing nothing, if a wrench is not finite."""
     if not np.isfinite(wrenches).all():
         return False
-    np.any(wrenches != 0.0, axis=1, out=rows)
-    written = rows | last_rows
-    xfrc[written] = wrenches[written]
+    np.logical_or.reduce(wrenches, axis=1, out=rows)  # the rows with a nonzero entry
+    np.copyto(xfrc, wrenches, where=(rows | last_rows)[:, None])
     return True
 
 
-def frame_motion(
+def frame_motion_numpy(
     xpos: np.ndarray,
     xmat: np.ndarray,
     cvel: np.ndarray,
@@ -467,7 +467,8 @@ def frame_motion(
     ids: np.ndarray,
     bodies: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Position, axes (3, 3), angular and linear velocity of frames ids[i] (of xpos, xmat: geoms'
+    """`frame_motion` (softmj.coupling.frames_compiled, which the coupling uses) vectorized:
+    position, axes (3, 3), angular and linear velocity of frames ids[i] (of xpos, xmat: geoms'
     or bodies') on bodies[i]: cvel[b] = [w, v] is the velocity about com[roots[b]] (MuJoCo's
     cvel), so the origin p moves at v + w x (p - com)."""
     position = xpos.take(ids, axis=0)
