@@ -27,7 +27,7 @@ from softmj.core.detection import (
     ShapeTable,
     find_contacts,
 )
-from softmj.core.detection import stays_clear as _stays_clear
+from softmj.core.detection import stays_clear as _stays_clear  # tests watch skips through it
 from softmj.core.placement import Placement
 from softmj.coupling.mujoco_side import GeomInfo, MujocoSide, frame_motion
 from softmj.errors import CouplingError
