@@ -555,7 +555,8 @@ def test_mujoco_divergence_names_the_step() -> None:
 def test_mujoco_state_check_flags_non_finite_states_and_divergence_warnings() -> None:
     """The compiled check after each mj_step: finite states pass even when their sum
     overflows, a NaN or inf in qpos or qvel fails, and so does a counted divergence warning."""
-    from softmj.coupling.mujoco_side import _DIVERGENCE_INDEX, _settled
+    from softmj.coupling.mujoco_side import _DIVERGENCE_INDEX
+    from softmj.coupling.mujoco_side import settled as _settled
 
     counts = np.zeros(int(_DIVERGENCE_INDEX.max()) + 1, np.int32)  # as MjData.warning.number
     qpos, qvel = np.array([1.0, -2.0]), np.array([0.5])

@@ -9,7 +9,7 @@ surface velocity v + w x (x - origin), friction max(geom, body), geom by geom th
 The compiled pair search (softmj.core.detection_compiled, for shapes without hulls) must give
 what the numpy one (softmj.core.detection.search_pairs) gives, to round-off, on random shapes of
 every primitive kind, moving, in 2D and 3D; and so must the compiled clearance check and the
-compiled reading of MuJoCo frames' motion (softmj.coupling.frames_compiled). This
+compiled reading of MuJoCo frames' motion (softmj.coupling.mujoco_compiled). This
 also guards against a stale numba cache: the compiled kernels embed softmj.core.shapes' kind
 codes, and the cache is keyed on the modules that import numba only.
 

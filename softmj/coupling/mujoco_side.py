@@ -24,7 +24,7 @@ import numpy as np
 
 from softmj.core.detection import cross
 from softmj.core.shapes import Hull
-from softmj.coupling.frames_compiled import frame_motion
+from softmj.coupling.mujoco_compiled import frame_motion, settled, write_rows
 from softmj.errors import CouplingError, DivergenceError
 
 logger = logging.getLogger(__name__)
@@ -359,7 +359,7 @@ class MujocoSide:
                 f"wrenches must have shape {self._ours.shape}, got {wrenches.shape}"
             )
         rows = np.empty(wrenches.shape[0], np.bool_)
-        if not _write_rows(self._xfrc, wrenches, self._ours_rows, rows):
+        if not write_rows(self._xfrc, wrenches, self._ours_rows, rows):
             bad = np.flatnonzero(~np.isfinite(wrenches).all(axis=1)).tolist()
             raise DivergenceError(
                 f"non-finite wrench on MuJoCo bodies {bad} at coupling step {step}; nothing "
@@ -396,7 +396,7 @@ class MujocoSide:
                     self.advance_mocap(mocap_h)
                 t_before = d.time
                 mujoco.mj_step(m, d)
-                if not _settled(qpos, qvel, counts, _DIVERGENCE_INDEX) or d.time < t_before:
+                if not settled(qpos, qvel, counts, _DIVERGENCE_INDEX) or d.time < t_before:
                     self._diverged(step, sub, t_before)
             self.end_step()
         finally:
@@ -439,18 +439,22 @@ class MujocoSide:
         return f" (joint {name!r})" if name else ""
 
 
-def _settled(qpos: np.ndarray, qvel: np.ndarray, counts: np.ndarray, watched: np.ndarray) -> bool:
-    """True if qpos and qvel are finite and none of the `watched` warnings was counted."""
+def settled_numpy(
+    qpos: np.ndarray, qvel: np.ndarray, counts: np.ndarray, watched: np.ndarray
+) -> bool:
+    """`settled` (softmj.coupling.mujoco_compiled) vectorized: true if qpos and qvel are
+    finite and none of the `watched` warnings was counted."""
     if counts.take(watched).any():
         return False
     return bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
 
 
-def _write_rows(
+def write_rows_numpy(
     xfrc: np.ndarray, wrenches: np.ndarray, last_rows: np.ndarray, rows: np.ndarray
 ) -> bool:
-    """xfrc[b] = wrenches[b] for the rows b that are nonzero now (rows[b], set here) or were
-    last time (last_rows[b]); False, writing nothing, if a wrench is not finite."""
+    """`write_rows` (softmj.coupling.mujoco_compiled) vectorized: xfrc[b] = wrenches[b] for the
+    rows b that are nonzero now (rows[b], set here) or were last time (last_rows[b]); False,
+    writing nothing, if a wrench is not finite."""
     if not np.isfinite(wrenches).all():
         return False
     np.logical_or.reduce(wrenches, axis=1, out=rows)  # the rows with a nonzero entry
@@ -467,7 +471,7 @@ def frame_motion_numpy(
     ids: np.ndarray,
     bodies: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """`frame_motion` (softmj.coupling.frames_compiled, which the coupling uses) vectorized:
+    """`frame_motion` (softmj.coupling.mujoco_compiled, which the coupling uses) vectorized:
     position, axes (3, 3), angular and linear velocity of frames ids[i] (of xpos, xmat: geoms'
     or bodies') on bodies[i]: cvel[b] = [w, v] is the velocity about com[roots[b]] (MuJoCo's
     cvel), so the origin p moves at v + w x (p - com)."""
