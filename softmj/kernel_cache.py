@@ -1,11 +1,12 @@
-"""numba's on-disk cache of softmj's kernels, in a directory keyed on every kernel module.
+"""numba's on-disk cache of softmj's kernels, in a directory keyed on what the kernels read.
 
 numba keys a cached kernel on its own source file only, so a kernel calling a kernel of
-another module kept the old machine code after that module changed. Importing this module
-(softmj's __init__ does, before any kernel module) points numba's cache
-(`numba.config.CACHE_DIR`, which numba reads as each kernel is decorated) at
-`<root>/softmj-<key>`, the key a hash of numba's version and of the source of every softmj
-module that imports numba: an edit of any of them starts a fresh cache. The root is
+another module, or compiled with another module's constants in it, kept the old machine code
+after that module changed. Importing this module (softmj's __init__ does, before any kernel
+module) points numba's cache (`numba.config.CACHE_DIR`, which numba reads as each kernel is
+decorated) at `<root>/softmj-<key>`, the key a hash of numba's version and of the source of
+every softmj module that imports numba and of every softmj module those import, transitively
+(`kernel_sources`): an edit of any of them starts a fresh cache. The root is
 $SOFTMJ_CACHE_DIR if set, else $XDG_CACHE_HOME/softmj/numba (~/.cache/softmj/numba); the
 directories of earlier keys stay until removed by hand. The first compile of a kernel with
 nothing cached logs one notice (INFO, this module's logger), as compiling takes a while.
@@ -13,6 +14,7 @@ nothing cached logs one notice (INFO, this module's logger), as compiling takes 
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import logging
 import os
@@ -26,23 +28,55 @@ from numba.core import config, event
 
 ENV_VAR = "SOFTMJ_CACHE_DIR"
 PACKAGE = Path(__file__).resolve().parent
-#: What the first compile of a co-simulation's kernels took (`softmj demo`, 80 s of CPU).
-FIRST_COMPILE = "about 80 s"
+#: What the first compile of a co-simulation's kernels took (`softmj demo`, 7 s of CPU).
+FIRST_COMPILE = "about 10 s"
 _IMPORTS_NUMBA = re.compile(rb"^[ \t]*(import|from)[ \t]+numba\b", re.MULTILINE)
 
 logger = logging.getLogger(__name__)
 
 
 def kernel_modules(package: Path) -> list[Path]:
-    """The package's modules that import numba, sorted: the sources the key covers."""
+    """The package's modules that import numba, sorted."""
     return sorted(p for p in package.rglob("*.py") if _IMPORTS_NUMBA.search(p.read_bytes()))
+
+
+def kernel_sources(package: Path) -> list[Path]:
+    """The kernel modules and the package's modules they import, transitively, sorted: every
+    source a kernel can read when it is compiled (the sources the key covers)."""
+    seen: set[Path] = set()
+    pending = kernel_modules(package)
+    while pending:
+        path = pending.pop()
+        if path not in seen:
+            seen.add(path)
+            pending += _imported_modules(path, package)
+    return sorted(seen)
+
+
+def _imported_modules(path: Path, package: Path) -> list[Path]:
+    """The files of the package's modules that `path` imports by absolute name: `import
+    pkg.a`, `from pkg.a import b` (pkg/a.py or pkg/a/__init__.py, and pkg/a/b.py if b is a
+    module), where every global a kernel reads comes from."""
+    names = []
+    for node in ast.walk(ast.parse(path.read_bytes(), str(path))):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names += [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+    files = []
+    for name in names:
+        first, *rest = name.split(".")
+        if first == package.name:
+            base = package.joinpath(*rest)
+            files += [f for f in (base / "__init__.py", base.with_suffix(".py")) if f.is_file()]
+    return files
 
 
 def cache_key(package: Path) -> str:
     """A hash of numba's version and of the path (within the package) and the source of each
-    kernel module: the same for every copy of the same sources."""
+    of the `kernel_sources`: the same for every copy of the same sources."""
     digest = hashlib.sha256(f"numba {numba.__version__}\0".encode())
-    for path in kernel_modules(package):
+    for path in kernel_sources(package):
         source = path.read_bytes()
         digest.update(f"{path.relative_to(package).as_posix()}\0{len(source)}\0".encode())
         digest.update(source)

@@ -1,5 +1,6 @@
 """The compiled-kernel cache (`softmj.kernel_cache`): keyed on the source of every kernel
-module, so a kernel calling an edited module's kernel is compiled afresh, never stale."""
+module and of the modules they import, so a kernel calling an edited module's kernel, or
+compiled with an edited module's constant, is compiled afresh, never stale."""
 
 from __future__ import annotations
 
@@ -36,6 +37,16 @@ INIT = """from pathlib import Path
 from softmj.kernel_cache import use_keyed_cache
 
 use_keyed_cache(Path(__file__).parent)
+"""
+CONSTANTS = "SHIFT = {shift}\n"
+USER = """import numba
+
+from kcpkg.constants import SHIFT
+
+
+@numba.njit(cache=True)
+def shifted(x):
+    return x + SHIFT
 """
 RUN = """from softmj.kernel_cache import notices_on_stderr
 
@@ -85,22 +96,43 @@ def test_an_edit_of_a_callee_module_is_seen_by_its_caller_on_the_next_run(tmp_pa
     assert len(list((tmp_path / "cache").glob("kcpkg-*"))) == 2
 
 
+def test_an_edit_of_a_constant_a_kernel_imports_is_seen_on_the_next_run(tmp_path) -> None:
+    """A kernel compiled with a constant of a module that defines no kernel: numba freezes
+    the value into the machine code, so after that module changes a new process must
+    compile the kernel afresh."""
+    package = tmp_path / "kcpkg"
+    package.mkdir()
+    (package / "__init__.py").write_text(INIT)
+    (package / "user.py").write_text(USER)
+    (package / "constants.py").write_text(CONSTANTS.format(shift="1.0"))
+    run = "from kcpkg.user import shifted\n\nprint(shifted(1.0))\n"
+
+    first, again = _python(run, tmp_path), _python(run, tmp_path)
+    (package / "constants.py").write_text(CONSTANTS.format(shift="5.0"))
+    edited = _python(run, tmp_path)
+
+    assert [first.stdout, again.stdout, edited.stdout] == ["2.0\n", "2.0\n", "6.0\n"]
+
+
 def _copy(package: Path, to: Path) -> Path:
     shutil.copytree(package, to, ignore=shutil.ignore_patterns("__pycache__"))
     return to
 
 
-def test_the_key_changes_with_any_byte_of_a_kernel_module_only(tmp_path) -> None:
+def test_the_key_changes_with_any_byte_of_what_a_kernel_reads_only(tmp_path) -> None:
     """On a copy of softmj: the key is that of any other copy of the same sources; one byte
-    changed in shapes.py changes it, and back restores it; an edit of a module that
-    defines no kernel (cli.py) leaves it."""
+    changed in shapes.py (no kernel of its own, but its kind codes are compiled into the
+    detection kernels) changes it, and back restores it; an edit of a module no kernel
+    module imports (cli.py) leaves it."""
     copy = _copy(kernel_cache.PACKAGE, tmp_path / "a" / "softmj")
     key = kernel_cache.cache_key(copy)
     assert kernel_cache.cache_key(_copy(copy, tmp_path / "b" / "softmj")) == key
 
-    modules = {p.relative_to(copy).as_posix() for p in kernel_cache.kernel_modules(copy)}
-    assert {"core/shapes.py", "core/contact_kernels.py", "coupling/detect.py"} <= modules
-    assert "cli.py" not in modules
+    sources = {p.relative_to(copy).as_posix() for p in kernel_cache.kernel_sources(copy)}
+    kernels = {p.relative_to(copy).as_posix() for p in kernel_cache.kernel_modules(copy)}
+    assert {"core/contact_kernels.py", "core/detection_compiled.py"} <= kernels
+    assert "core/shapes.py" in sources - kernels
+    assert "cli.py" not in sources
 
     shapes = copy / "core" / "shapes.py"
     source = shapes.read_bytes()
