@@ -39,7 +39,8 @@ def contact_frames(normal: np.ndarray) -> np.ndarray:
     frames = np.empty((c, dim, dim))
     for i in range(c):
         x, y = normal[i, 0], normal[i, 1]
-        frames[i, 0] = normal[i]
+        for a in range(dim):  # element by element: a row assignment compiles its shape check
+            frames[i, 0, a] = normal[i, a]
         if dim == 2:
             frames[i, 1, 0], frames[i, 1, 1] = -y, x
             continue

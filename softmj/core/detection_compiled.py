@@ -152,11 +152,15 @@ def search_pairs(
                 centre = math.sqrt(ox * ox + oy * oy + oz * oz)
                 near, apart = centre < rbound[s] + r, centre - rbound[s]
             else:
-                near, square = True, 0.0
-                for i, c in enumerate((x, y, z)):
-                    near = near and lower[s, i] - r <= c <= upper[s, i] + r
-                    square += max(lower[s, i] - c, 0.0, c - upper[s, i]) ** 2
-                apart = math.sqrt(square)
+                bx = max(lower[s, 0] - x, 0.0, x - upper[s, 0])
+                by = max(lower[s, 1] - y, 0.0, y - upper[s, 1])
+                bz = max(lower[s, 2] - z, 0.0, z - upper[s, 2])
+                near = (
+                    lower[s, 0] - r <= x <= upper[s, 0] + r
+                    and lower[s, 1] - r <= y <= upper[s, 1] + r
+                    and lower[s, 2] - r <= z <= upper[s, 2] + r
+                )
+                apart = math.sqrt(bx * bx + by * by + bz * bz)
             if not near:
                 least = min(least, apart) if apart == apart else -np.inf
                 continue

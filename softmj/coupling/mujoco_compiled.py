@@ -16,8 +16,13 @@ import math
 import numba
 import numpy as np
 
+#: MjData's arrays (C order) and the frames' ids and bodies, writable or not (a detector's
+#: are read-only): one signature, compiled once.
+_ARRAY = numba.types.Array(numba.float64, 2, "C", readonly=True)
+_INDICES = numba.types.Array(numba.int64, 1, "C", readonly=True)
 
-@numba.njit(cache=True)
+
+@numba.njit((_ARRAY, _ARRAY, _ARRAY, _ARRAY, _INDICES, _INDICES, _INDICES), cache=True)
 def frame_motion(
     xpos: np.ndarray,
     xmat: np.ndarray,
