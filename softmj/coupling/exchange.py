@@ -3,7 +3,8 @@
 Each contact force f_i on soft node i (at p_i after the step) and each grasp multiplier is
 mapped to the world by the body's placement and attributed to the MuJoCo body of its geom;
 that body receives the exact opposite as a wrench about its centre of mass,
-[-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off. The
+[-sum f_i, -sum (p_i - xipos) x f_i], so action equals reaction to round-off: one compiled
+pass (softmj.coupling.exchange_compiled; `received_wrenches_numpy` is its numpy twin). The
 world-frame arrays of the record (`BodyStep`) are computed only when read.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from softmj.core.contact import ContactSet
+from softmj.coupling.exchange_compiled import received_wrenches
 from softmj.coupling.record import BodyStep, carrying, to_world, wrenches
 from softmj.coupling.soft_body import SoftBody
 from softmj.errors import DivergenceError
@@ -46,17 +48,47 @@ def body_step(
     grasps = _held(soft, state.multipliers)
     held, multipliers, _, held_bodies = grasps
     table = soft.detector.table  # what a contact's obstacle slot names
-    keep = carrying(forces)  # the contacts that carry a force, then the grasps
-    owners = np.concatenate([table.bodies[candidates.obstacle[keep]], held_bodies])
-    points, world = to_world(
-        np.concatenate([candidates.nodes[keep], held]),
-        np.concatenate([forces[keep], multipliers]),
+    received, counts = received_wrenches(
+        forces,
+        candidates.nodes,
+        table.bodies[candidates.obstacle],
+        held,
+        multipliers,
+        held_bodies,
         *body,
+        xipos,
     )
-    received = wrenches(world, points, owners, xipos)
-    counts = np.bincount(owners, minlength=xipos.shape[0])
     u = state.u if record_state else None
     return BodyStep(candidates, forces, table, body, grasps, nodal, received, counts, u)
+
+
+def received_wrenches_numpy(
+    forces: np.ndarray,
+    nodes: np.ndarray,
+    owners: np.ndarray,
+    held: np.ndarray,
+    multipliers: np.ndarray,
+    held_owners: np.ndarray,
+    rest: np.ndarray,
+    u: np.ndarray,
+    frame: np.ndarray,
+    origin: np.ndarray,
+    centres: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """softmj.coupling.exchange_compiled.received_wrenches (what a step gives each MuJoCo
+    body, and how many forces) in numpy: the record's `carrying`, `to_world`, `wrenches`."""
+    keep = carrying(forces)  # the contacts that carry a force, then the grasps
+    all_owners = np.concatenate([owners[keep], held_owners])
+    points, world = to_world(
+        np.concatenate([nodes[keep], held]),
+        np.concatenate([forces[keep], multipliers]),
+        rest,
+        u,
+        frame,
+        origin,
+    )
+    received = wrenches(world, points, all_owners, centres)
+    return received, np.bincount(all_owners, minlength=centres.shape[0])
 
 
 def _held(
