@@ -28,7 +28,7 @@ from numba.core import config, event
 
 ENV_VAR = "SOFTMJ_CACHE_DIR"
 PACKAGE = Path(__file__).resolve().parent
-#: What the first compile of a co-simulation's kernels took (`softmj demo`, 7 s of CPU).
+#: The first compile of a co-simulation's kernels (`softmj demo`: 10 s of CPU; grasp-lift 11 s).
 FIRST_COMPILE = "about 10 s"
 _IMPORTS_NUMBA = re.compile(rb"^[ \t]*(import|from)[ \t]+numba\b", re.MULTILINE)
 
