@@ -140,7 +140,7 @@ class SoftBody:
         has run, keep their order: contacts and the solver's warm start name a geom by its
         position in the list."""
         self.detector = Detector(geoms, self.spec.margin, self.spec.friction)
-        # detection reads the geoms' motion from MuJoCo's arrays itself (one compiled call)
+        # detection reads the geoms' motion from MuJoCo's arrays itself (compiled calls)
         self.reads_frames = self.detector.reads_frames(self._side)
 
     def fix(self, *args, **kwargs) -> None:
