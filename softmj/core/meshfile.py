@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import meshio
 import numpy as np
-
-# meshio.read prints and calls sys.exit(1) when a reader raises ReadError, so the readers are
-# called directly; the extension-to-format table is public.
-from meshio._helpers import reader_map
 
 from softmj.core.mesh import Mesh
 from softmj.errors import MeshError
@@ -43,6 +40,14 @@ def _formats_for(path: Path) -> list[str]:
     return formats
 
 
+def _reader(name: str) -> Callable[[str], meshio.Mesh] | None:
+    """The `read` of meshio's public module for format `name` (meshio.gmsh for "gmsh",
+    meshio.dolfin for "dolfin-xml"), or None if that format has no reader. meshio.read itself
+    prints and calls sys.exit(1) when a reader raises ReadError, so the readers are called
+    directly."""
+    return getattr(getattr(meshio, name.split("-")[0], None), "read", None)
+
+
 def _read_any(path: Path) -> meshio.Mesh:
     if not path.is_file():
         raise MeshError(f"mesh file {str(path)!r} does not exist or is not a file")
@@ -54,8 +59,12 @@ def _read_any(path: Path) -> meshio.Mesh:
         )
     failures = []
     for name in formats:
+        read = _reader(name)
+        if read is None:
+            failures.append(f"{name}: meshio has no reader for it")
+            continue
         try:
-            return reader_map[name](str(path))
+            return read(str(path))
         except Exception as exc:  # third-party parsers raise anything on a bad file
             failures.append(f"{name}: {type(exc).__name__}" + (f": {exc}" if str(exc) else ""))
     raise MeshError(f"cannot read mesh file {str(path)!r} ({'; '.join(failures)})")
