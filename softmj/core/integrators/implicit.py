@@ -373,12 +373,10 @@ class Implicit:
                     f"the contact callback returned forces of shape {contact_force.shape}, "
                     f"body {body.name!r} needs {w.shape}"
                 )
-            if correction is None:
-                fac.responses.add_to(w, contact_force)
-            else:
+            fac.responses.add_to(w, contact_force)
+            if correction is not None:
                 change = correction.released_forces(contact_force)
                 held_force = held_force + change
-                fac.responses.add_to(w, contact_force)
                 correction.add_held(w, change)
         reactions = np.empty(active.dofs.size)
         if fac.fixed.size:
