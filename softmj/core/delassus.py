@@ -14,8 +14,9 @@ residual, statuses and Newton rows are `softmj.core.contact_law`):
   principal block of the symmetric positive definite Wl; LU otherwise); from a warm start
   with the right statuses one step is exact (in 2D, or when nothing slides in 3D). In 2D
   a sliding contact's tangential force is eliminated (it is mu s p_n after the step), so
-  the dense solve has one unknown fewer per sliding contact (`_planar_sliding_step`). A
-  solve of a persistent contact set starts from the statuses the last one ended with, and
+  the dense solve has one unknown fewer per sliding contact
+  (`softmj.core.contact_kernels.newton_system`). A solve of a persistent contact set starts
+  from the statuses the last one ended with, and
   the factor of the last Newton matrix is kept (`softmj.core.dense`): a matrix for the same
   contacts and statuses, which moves with the contact frames (and in 3D the sliding
   directions), is solved on it by iterative refinement while that costs less than
