@@ -15,6 +15,8 @@ from softmj.core.discrete_gradient import (
     algorithmic_stress,
     corner_forces,
     right_cauchy_green,
+    step_matrices,
+    stress_derivatives,
     stretch_energy,
 )
 from softmj.core.energy import stored_energies
@@ -66,8 +68,9 @@ def step_forces(body: Body, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray,
     F1 = body.corotation.deformation_gradients(u1)
     C0 = right_cauchy_green(F0)
     psi0, _ = stretch_energy(pairs, C0)
-    S, psi1 = algorithmic_stress(pairs, C0, right_cauchy_green(F1), psi0)
-    return F0, F1, psi0, psi1, corner_forces(body.corotation, body.volumes, F0, F1, S)
+    stress = algorithmic_stress(pairs, C0, right_cauchy_green(F1), psi0)
+    forces = corner_forces(body.corotation, body.volumes, F0, F1, stress.S)
+    return F0, F1, psi0, stress.psi1, forces
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -158,3 +161,51 @@ def test_a_step_that_stays_puts_the_element_force(dim):
     d = body.dim
     expected_turned = forces.reshape(cells, -1, d) @ half.T
     assert np.abs(turned.reshape(cells, -1, d) - expected_turned).max() <= 1e-10 * scale
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_stress_derivative_is_that_of_two_dpsi_dc(dim):
+    """DS(C)[E] against central differences of S = 2 dpsi/dC (`stretch_energy`), O(h^2)."""
+    body = body_of(dim)
+    pairs = body.element_constants.spring
+    C = right_cauchy_green(body.corotation.deformation_gradients(deformed(body, 0.4, 0.1, 7)))
+    E = np.random.default_rng(8).standard_normal((C.shape[0], 2) + C.shape[1:])
+    E = 0.5 * (E + np.swapaxes(E, 2, 3))
+    h = 1e-6
+    exact = stress_derivatives(pairs, C, E)
+    for k in range(2):
+        up, down = (
+            stretch_energy(pairs, C + h * E[:, k])[1],
+            stretch_energy(pairs, C - h * E[:, k])[1],
+        )
+        differences = (up - down) / h  # of 2 dpsi/dC: 2 (up - down) / 2h
+        assert np.abs(differences - exact[:, k]).max() <= 1e-6 * np.abs(exact[:, k]).max()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("turn", [0.05, 0.8])
+@pytest.mark.parametrize("strain", [1e-3, 0.1])
+def test_the_step_matrices_are_the_forces_derivative(dim, turn, strain):
+    """`step_matrices` against central differences (h = 1e-7 m) of the discrete gradient's
+    forces of one element in the end positions, for a small and a large change of strain
+    (the gap term's derivative included) under a small and a large turn."""
+    body = body_of(dim)
+    u0 = deformed(body, 0.5, 0.05, seed=9)
+    X = body.mesh.points
+    jiggle = strain * 0.1 * np.random.default_rng(10).standard_normal(X.shape)
+    u1 = ((X + u0.reshape(X.shape) + jiggle) @ rotation(dim, turn).T - X).ravel()
+    F0, F1, psi0, _, _ = step_forces(body, u0, u1)
+    pairs = body.element_constants.spring
+    stress = algorithmic_stress(pairs, right_cauchy_green(F0), right_cauchy_green(F1), psi0)
+    assert stress.kept.all()  # the gap term is there to be differentiated
+    matrices = step_matrices(body.corotation.gradients, body.volumes, pairs, F0, F1, stress)
+    h, cell = 1e-7, 0
+    columns = []
+    for dof in body.corotation.dofs[cell]:
+        step = np.zeros(body.n_dofs)
+        step[dof] = h
+        up = step_forces(body, u0, u1 + step)[-1][cell]
+        down = step_forces(body, u0, u1 - step)[-1][cell]
+        columns.append((up - down) / (2 * h))
+    differences = np.array(columns).T
+    assert np.abs(differences - matrices[cell]).max() <= 1e-6 * np.abs(matrices[cell]).max()

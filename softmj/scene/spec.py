@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from softmj.core.integrators import IMPLICIT_THETAS, INTEGRATORS, ROTATIONS
+from softmj.core.integrators.corotational_conserving import ENERGY_MOMENTUM
 from softmj.core.problem import DEFAULT_ALPHA
 from softmj.errors import SceneError
 from softmj.scene.bodies import BodySpec, component, read_body, read_nodes
@@ -293,6 +294,8 @@ def _read_solver(table: Table, scenario: list[dict] | None) -> SolverSpec:
     rotations = table.get("rotations", one_of(*ROTATIONS), "lagged")
     if "rotations" in table and integrator not in IMPLICIT_THETAS:
         raise table.error("rotations", f"is for the implicit integrators, not {integrator!r}")
+    if rotations == ENERGY_MOMENTUM and integrator != "trapezoid":
+        raise table.error("rotations", f"{rotations!r} is the trapezoid's, not {integrator!r}'s")
     start = table.get("start", one_of(*STARTS), "rest")
     table.finish()
     return SolverSpec(

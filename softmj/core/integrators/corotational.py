@@ -56,6 +56,7 @@ from softmj.core.corotation import polar_rotations
 from softmj.core.energy import StepEnergy, work_terms
 from softmj.core.fem import lame_operators
 from softmj.core.integrators.context import RESPONSE_SERIALS, ContactCallback, StepContext
+from softmj.core.integrators.corotational_conserving import ENERGY_MOMENTUM, DiscreteGradientStep
 from softmj.core.integrators.corotational_newton import newton_settle
 from softmj.core.integrators.responses import Responses
 from softmj.core.integrators.theta_rule import ModeCoefficients, prescribed_velocities
@@ -65,7 +66,7 @@ from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
 
 #: How a step takes the rotations (`Implicit(rotations=...)`, module docstring).
-ROTATIONS = ("lagged", "settled", "newton")
+ROTATIONS = ("lagged", "settled", "newton", ENERGY_MOMENTUM)
 #: Relative residual |S w - b| / |b| at which a conjugate-gradient solve stops.
 RTOL = 1e-10
 #: A solve that needs more iterations than this makes a new preconditioning factor.
@@ -349,7 +350,10 @@ class _Sweeps:
         rotations: str,
     ) -> None:
         body, dim = problem.body, problem.body.dim
-        self.lagged, self.newton = rotations == "lagged", rotations == "newton"
+        self.lagged, self.newton = rotations == "lagged", rotations in ("newton", ENERGY_MOMENTUM)
+        self.gradient = (  # the energy-momentum step's forces (`corotational_conserving`)
+            DiscreteGradientStep.start(problem, state, dt) if rotations == ENERGY_MOMENTUM else None
+        )
         constants = body.element_constants
         self.body, self.system, self.state, self.inertia = body, system, state, problem.inertia
         self.hth = hth = dt * theta
@@ -422,7 +426,7 @@ class _Sweeps:
         kept for the step's later solves, which are then linear); returns the rotations w
         was solved with and the residual of the fixed rows there [N s] (the reactions')."""
         if self.newton:
-            return newton_settle(self, w, contact_force)
+            return newton_settle(self, w, contact_force, self.gradient)
         body, system, hth, free = self.body, self.system, self.hth, self.system.free
         if self.lagged and self.S is not None:  # the step is linear in w: no element pass
             residual = self.start_residual - self.S @ (w - self.start)
@@ -523,6 +527,8 @@ def corotational_step(
         energy.numerical["inertia"] = float((theta - 0.5) * dv @ (sweeps.M @ dv))
     turned_rate = corotated_rate(body, R, w)
     _element_energies(body, dt, modes, state, new, strain, rate, turned_rate, energy)
+    if sweeps.gradient is not None:  # the springs' work is that of the discrete gradient
+        sweeps.gradient.spring_energies(state, new, energy)
     return new, energy
 
 

@@ -43,6 +43,7 @@ from softmj.errors import SolverError
 
 if TYPE_CHECKING:
     from softmj.core.integrators.corotational import _Sweeps
+    from softmj.core.integrators.corotational_conserving import DiscreteGradientStep
 
 #: A step has converged when no free row's residual exceeds this fraction of the largest
 #: term it balances (module docstring).
@@ -145,17 +146,23 @@ def roundoff_size(sweeps: _Sweeps, w: np.ndarray) -> float:
 
 
 def newton_settle(
-    sweeps: _Sweeps, w: np.ndarray, contact_force: np.ndarray | None
+    sweeps: _Sweeps,
+    w: np.ndarray,
+    contact_force: np.ndarray | None,
+    gradient: DiscreteGradientStep | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Newton iterations on w in place (fixed DOFs at their targets) until the step's
     equations hold with this contact force [N] (n_dofs,) to NEWTON_RTOL; returns the theta
     point's rotations and the residual of every row at the converged w [N s] (the fixed
-    rows': the reactions')."""
+    rows': the reactions'). With `gradient` the equations are the energy-momentum step's
+    (its residual, `corotational_conserving`), solved with the same tangent."""
     system = sweeps.system
     free = system.free
     floor = roundoff_size(sweeps, w)  # its change over the iterations is of no account
     for iteration in range(1, MAX_ITERATIONS + 1):
         R, residual, _ = sweeps.evaluate(w, contact_force, False)
+        if gradient is not None:
+            residual = gradient.residual(sweeps, w, contact_force)
         stress = theta_stress(sweeps)
         size = float(np.abs(residual[free]).max(initial=0.0))
         limit = NEWTON_RTOL * balanced_size(sweeps, w, stress, floor)
@@ -163,16 +170,15 @@ def newton_settle(
         if converged and system.factor is not None:
             system.sweeps = iteration
             return R, residual
-        T = step_tangent(sweeps, w, R, stress)
-        symmetric = (0.5 * (T + T.T)).tocsr()
         # converged with no factor yet (a first step at rest): the solve of a zero residual
         # makes the one the contact responses come from
-        correction = system.solve(
-            symmetric,
-            np.zeros(free.size) if converged else residual[free],
-            np.zeros(free.size),
-            sweeps.turn,
-        )
+        rhs = np.zeros(free.size) if converged else residual[free]
+        if gradient is not None:
+            correction = gradient.correction(sweeps, w, rhs)
+        else:
+            T = step_tangent(sweeps, w, R, stress)
+            symmetric = (0.5 * (T + T.T)).tocsr()
+            correction = system.solve(symmetric, rhs, np.zeros(free.size), sweeps.turn)
         if converged:
             system.sweeps = iteration
             return R, residual

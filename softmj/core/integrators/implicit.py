@@ -50,6 +50,7 @@ from softmj.core.constraints import ActiveSet
 from softmj.core.energy import StepEnergy, work_terms
 from softmj.core.integrators.context import RESPONSE_SERIALS, ContactCallback, StepContext
 from softmj.core.integrators.corotational import ROTATIONS, TurningSystem, corotational_step
+from softmj.core.integrators.corotational_conserving import ENERGY_MOMENTUM
 from softmj.core.integrators.correction import Correction, affordable
 from softmj.core.integrators.responses import Responses
 from softmj.core.integrators.theta_rule import NO_TARGETS, ModeCoefficients, prescribed_velocities
@@ -131,8 +132,11 @@ class Implicit:
         rotations: how a corotational body's step takes its elements' rotations
             (`softmj.core.integrators.corotational`): "lagged" (at the theta point predicted
             from the last step's velocity: one linear solve), "settled" (swept until they
-            are those of the step's own theta point) or "newton" (Newton iterations with the
-            geometric stiffness, for large bending and quasi-static bodies).
+            are those of the step's own theta point), "newton" (Newton iterations with the
+            geometric stiffness, for large bending and quasi-static bodies) or
+            "energy-momentum" (theta 1/2 only, elastic bodies: Newton iterations on the
+            discrete gradient's forces, which keep energy and momenta,
+            `softmj.core.integrators.corotational_conserving`).
     """
 
     def __init__(
@@ -142,6 +146,10 @@ class Implicit:
             raise SolverError(f"theta must be in [0.5, 1], got {theta!r}")
         if rotations not in ROTATIONS:
             raise SolverError(f"rotations must be one of {ROTATIONS}, got {rotations!r}")
+        if rotations == ENERGY_MOMENTUM and float(theta) != 0.5:
+            raise SolverError(
+                f"rotations={rotations!r} is the trapezoid's (theta 0.5), got {theta!r}"
+            )
         self.rotations = rotations
         self.theta = float(theta)
         self.corrections = bool(corrections)
