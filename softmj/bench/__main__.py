@@ -1,5 +1,5 @@
-"""Benchmarks: `python -m softmj.bench core|effects|cosim|contact|energy|study|volumetric
-[--quick] [--json]`.
+"""Benchmarks: `python -m softmj.bench
+core|effects|cosim|contact|energy|study|volumetric|conserving [--quick] [--json]`.
 
 core      step cost, MuJoCo flex beside it, what accuracy costs (softmj.bench.core)
 effects   per-step cost of each scene effect; switched-off effects cost nothing
@@ -15,6 +15,8 @@ study     a 16-variant study on local Ray against the same variants one by one i
           process: parallel efficiency, per-task overhead (softmj.bench.study)
 volumetric  nnz, factor, solve and step time of each `volumetric` option against the
           standard element (softmj.bench.volumetric)
+conserving  the energy-momentum step against the midpoint rule's Newton step of a spinning
+          corotational box: cost, iterations, energy kept (softmj.bench.conserving)
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import importlib
 import json
 import sys
 
-SUITES = ("core", "effects", "cosim", "contact", "energy", "study", "volumetric")
+SUITES = ("core", "effects", "cosim", "contact", "energy", "study", "volumetric", "conserving")
 
 
 def main(argv: list[str] | None = None) -> int:

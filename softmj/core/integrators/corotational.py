@@ -28,6 +28,9 @@ How R is found (`Implicit(rotations=...)`, scene key solver.rotations):
 * "newton": Newton iterations on the same residual with its consistent tangent, geometric
   stiffness included (`softmj.core.integrators.corotational_newton`), to a residual
   tolerance: converges in large bending and for quasi-static bodies, where the sweeps do not.
+* "energy-momentum" (theta 1/2, elastic bodies): Newton iterations on the step with each
+  element's force the discrete gradient of its energy in place of the midpoint's
+  (`softmj.core.integrators.corotational_conserving`): energy and momenta kept.
 
 S changes every step, so it is solved by conjugate gradients preconditioned with a kept
 Cholesky factor of an earlier step's S turned by the body's mean rotation since

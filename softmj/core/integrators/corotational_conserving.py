@@ -11,13 +11,17 @@ f_contact - f_alg), and du . f_alg is exactly the change of stored energy. The m
 ("newton") keeps angular momentum alike but its energy only to second order (corotational
 energy is not quadratic in u).
 
-It is solved by the Newton iterations of `corotational_newton.newton_settle` (same tolerance,
-same conjugate-gradient solves on the kept factor) with this residual and the midpoint rule's
-consistent tangent M + (dt/2)^2 K(u_mid), which is f_alg's derivative up to terms of the
-order of the step's change of deformation: the iterations converge linearly, fast while
-dt |grad v| is small. Each iteration costs the midpoint rule's (its element pass gives the
-tangent's rotations and stresses) plus the discrete gradient in numpy (three eigen-
-decompositions per element).
+It is solved by the Newton iterations of `corotational_newton.newton_settle` (their
+convergence test, to CONSERVING_RTOL or the residual's rounding floor) with this residual and
+its exact tangent M + (dt/2) dt df_alg/du_1 (`discrete_gradient.step_matrices`, the gap term's
+derivative included), which is unsymmetric: each correction is solved by GMRES preconditioned
+with the step's kept factor (`TurningSystem`, turned to the body's mean rotation). The
+midpoint rule's symmetric tangent would miss the tangent's antisymmetric part, of the order of
+the step's turn, and converge only linearly (measured: by 1e-3 an iteration at 0.02 rad a
+step, 0.1 at 0.2 rad, not within 30 iterations at 0.4 rad); the exact one converges
+quadratically, in 4-6 element passes a step at 0.5 rad, where the midpoint rule itself is
+unstable. Each iteration costs the midpoint rule's element pass (its rotations and strains
+serve the step's outputs) plus the discrete gradient and its tangent in numpy.
 
 Refused (SolverError naming the body): dashpots and Maxwell modes (this step conserves, it has
 no dissipative rule for them; use "newton"), a body without inertia (no energy to keep), and
@@ -28,7 +32,7 @@ push back, `softmj.core.corotation`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -51,6 +55,12 @@ if TYPE_CHECKING:
 
 #: The name of the option (`Implicit(rotations=...)`).
 ENERGY_MOMENTUM = "energy-momentum"
+#: Newton's tolerance (`corotational_newton.NEWTON_RTOL`, 1e-11, for the other steps): the
+#: step's momenta are kept to its residual, and at 1e-11 a strained spinning cube's angular
+#: momentum drifts by 4e-11 in 300 steps, at 1e-13 by 5e-16, for 25 % more iterations (4.0
+#: against 3.2 a step). In small bodies the residual's rounding floor (`roundoff_size`) is
+#: the larger: Newton then stops there.
+CONSERVING_RTOL = 1e-13
 #: GMRES stops at this residual relative to its right-hand side: an inexact Newton step, which
 #: cuts the residual by about this factor where Newton's own would do better (at 1e-10, the
 #: conjugate gradients' RTOL, GMRES stagnates in rounding on large turns: 1.7e-10 measured).
@@ -73,6 +83,7 @@ class DiscreteGradientStep:
     C0: np.ndarray
     psi0: np.ndarray
     last: tuple | None = field(default=None, repr=False)
+    rtol: ClassVar[float] = CONSERVING_RTOL
 
     @classmethod
     def start(cls, problem: Problem, state: State, dt: float) -> DiscreteGradientStep:

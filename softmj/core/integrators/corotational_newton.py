@@ -115,10 +115,12 @@ def step_tangent_data_numpy(
     return hth * body.pattern.assemble(matrices)
 
 
-def balanced_size(sweeps: _Sweeps, w: np.ndarray, stress: np.ndarray, floor: float) -> float:
+def balanced_size(
+    sweeps: _Sweeps, w: np.ndarray, stress: np.ndarray, floor: float, rtol: float = NEWTON_RTOL
+) -> float:
     """The largest term the free rows of G balance [N s]: of M v_n + h theta f_ext, M w, and
     h theta times the largest corner force of any element, V |sigma g_a|; at least `floor`
-    (`roundoff_size`) over NEWTON_RTOL."""
+    (`roundoff_size`) over the tolerance rtol."""
     body, free = sweeps.body, sweeps.system.free
     corner_forces = np.einsum(
         "eij,eaj->eai", tensor(stress, body.dim), body.corotation.gradients, optimize=True
@@ -127,7 +129,7 @@ def balanced_size(sweeps: _Sweeps, w: np.ndarray, stress: np.ndarray, floor: flo
     size = max(float(np.abs(sweeps.rhs[free]).max(initial=0.0)), sweeps.hth * element)
     if sweeps.M is not None:
         size = max(size, float(np.abs((sweeps.M @ w)[free]).max(initial=0.0)))
-    return max(size, floor / NEWTON_RTOL)
+    return max(size, floor / rtol)
 
 
 def roundoff_size(sweeps: _Sweeps, w: np.ndarray) -> float:
@@ -155,17 +157,18 @@ def newton_settle(
     equations hold with this contact force [N] (n_dofs,) to NEWTON_RTOL; returns the theta
     point's rotations and the residual of every row at the converged w [N s] (the fixed
     rows': the reactions'). With `gradient` the equations are the energy-momentum step's
-    (its residual, `corotational_conserving`), solved with the same tangent."""
+    (`corotational_conserving`: its residual, tangent, solve and tolerance)."""
     system = sweeps.system
     free = system.free
     floor = roundoff_size(sweeps, w)  # its change over the iterations is of no account
+    rtol = NEWTON_RTOL if gradient is None else gradient.rtol
     for iteration in range(1, MAX_ITERATIONS + 1):
         R, residual, _ = sweeps.evaluate(w, contact_force, False)
         if gradient is not None:
             residual = gradient.residual(sweeps, w, contact_force)
         stress = theta_stress(sweeps)
         size = float(np.abs(residual[free]).max(initial=0.0))
-        limit = NEWTON_RTOL * balanced_size(sweeps, w, stress, floor)
+        limit = rtol * balanced_size(sweeps, w, stress, floor, rtol)
         converged = size <= limit
         if converged and system.factor is not None:
             system.sweeps = iteration
