@@ -19,6 +19,7 @@ from softmj.core.discrete_gradient import (
     stress_derivatives,
     stretch_energy,
 )
+from softmj.core.discrete_gradient_compiled import step_system
 from softmj.core.energy import stored_energies
 from softmj.core.integrators.corotational import element_pass
 from softmj.core.problem import State
@@ -209,3 +210,34 @@ def test_the_step_matrices_are_the_forces_derivative(dim, turn, strain):
         columns.append((up - down) / (2 * h))
     differences = np.array(columns).T
     assert np.abs(differences - matrices[cell]).max() <= 1e-6 * np.abs(matrices[cell]).max()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("strain", [1e-9, 0.1])
+def test_the_compiled_step_is_its_numpy_twin(dim, strain):
+    """`discrete_gradient_compiled.step_system` against the numpy functions it compiles:
+    the forces and the tangent's CSR data, with the gap term dropped (strain 1e-9) and kept
+    (0.1), to round-off."""
+    body = body_of(dim)
+    u0 = deformed(body, 0.5, 0.05, seed=11)
+    X = body.mesh.points
+    jiggle = strain * 0.1 * np.random.default_rng(12).standard_normal(X.shape)
+    u1 = ((X + u0.reshape(X.shape) + jiggle) @ rotation(dim, 0.3).T - X).ravel()
+    F0, F1, psi0, _, per_element = step_forces(body, u0, u1)
+    pairs = body.element_constants.spring
+    C0 = right_cauchy_green(F0)
+    stress = algorithmic_stress(pairs, C0, right_cauchy_green(F1), psi0)
+    matrices = step_matrices(body.corotation.gradients, body.volumes, pairs, F0, F1, stress)
+    corotation, pattern = body.corotation, body.pattern
+    arguments = (corotation.rest, corotation.dofs, corotation.gradients, body.volumes, pairs)
+    forces, data = step_system(
+        *arguments, F0, C0, psi0, u1, True, 2.5, pattern.entry_slot, pattern.nnz
+    )
+    expected = corotation.scatter(per_element)
+    assert np.abs(forces - expected).max() <= 1e-12 * np.abs(expected).max()
+    expected_data = 2.5 * pattern.assemble(matrices)
+    assert np.abs(data - expected_data).max() <= 1e-12 * np.abs(expected_data).max()
+    alone, no_data = step_system(
+        *arguments, F0, C0, psi0, u1, False, 0.0, pattern.entry_slot, pattern.nnz
+    )
+    assert np.array_equal(alone, forces) and no_data.size == 0

@@ -21,7 +21,8 @@ the step's turn, and converge only linearly (measured: by 1e-3 an iteration at 0
 step, 0.1 at 0.2 rad, not within 30 iterations at 0.4 rad); the exact one converges
 quadratically, in 4-6 element passes a step at 0.5 rad, where the midpoint rule itself is
 unstable. Each iteration costs the midpoint rule's element pass (its rotations and strains
-serve the step's outputs) plus the discrete gradient and its tangent in numpy.
+serve the step's outputs) plus the discrete gradient and its tangent in one compiled pass
+(`softmj.core.discrete_gradient_compiled`, twin of `softmj.core.discrete_gradient`).
 
 Refused (SolverError naming the body): dashpots and Maxwell modes (this step conserves, it has
 no dissipative rule for them; use "newton"), a body without inertia (no energy to keep), and
@@ -31,21 +32,16 @@ push back, `softmj.core.corotation`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from softmj.core import discrete_gradient_compiled
 from softmj.core.body import Body
-from softmj.core.discrete_gradient import (
-    algorithmic_stress,
-    corner_forces,
-    right_cauchy_green,
-    step_matrices,
-    stretch_energy,
-)
+from softmj.core.discrete_gradient import right_cauchy_green, stretch_energy
 from softmj.core.energy import StepEnergy, stored_energies
 from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
@@ -70,11 +66,10 @@ GMRES_RTOL = 1e-8
 GMRES_ACCEPT = 1e-6
 
 
-@dataclass
+@dataclass(frozen=True)
 class DiscreteGradientStep:
     """What a step's discrete gradient keeps from its start u0 (n_dofs,) [m]: each element's
-    F0, C0 (n_cells, d, d) and the springs' energy density there psi0 (n_cells,) [Pa]; and
-    the last iterate's end F1 and stress (`last`: w, F1, StepStress), for its tangent."""
+    F0, C0 (n_cells, d, d) and the springs' energy density there psi0 (n_cells,) [Pa]."""
 
     body: Body
     u0: np.ndarray
@@ -82,7 +77,6 @@ class DiscreteGradientStep:
     F0: np.ndarray
     C0: np.ndarray
     psi0: np.ndarray
-    last: tuple | None = field(default=None, repr=False)
     rtol: ClassVar[float] = CONSERVING_RTOL
 
     @classmethod
@@ -114,28 +108,36 @@ class DiscreteGradientStep:
 
     def forces(self, w: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """f_alg (n_dofs,) [N] of the springs (or of the Lamé pairs `pairs`, n_cells x 2) over
-        the step to u1 = u0 + dt w."""
-        body = self.body
+        the step to u1 = u0 + dt w (`discrete_gradient_compiled.step_system`)."""
         psi0 = self.psi0 if pairs is None else stretch_energy(pairs, self.C0)[0]
-        pairs = body.element_constants.spring if pairs is None else pairs
-        F1 = body.corotation.deformation_gradients(self.u0 + self.dt * w)
-        stress = algorithmic_stress(pairs, self.C0, right_cauchy_green(F1), psi0)
-        per_element = corner_forces(body.corotation, body.volumes, self.F0, F1, stress.S)
-        if pairs is body.element_constants.spring:
-            self.last = (w.copy(), F1, stress)
-        return body.corotation.scatter(per_element)
+        return self._system(w, pairs, psi0, 0.0)[0]
 
     def tangent(self, sweeps: _Sweeps, w: np.ndarray) -> sp.csr_matrix:
         """-dG/dw = M + (dt/2) dt df_alg/du1 at w (n_dofs square, unsymmetric): the exact
-        derivative of `residual` (`discrete_gradient.step_matrices`)."""
-        body = self.body
-        if self.last is None or not np.array_equal(self.last[0], w):
-            self.forces(w)
-        _, F1, stress = self.last
-        pairs = body.element_constants.spring
-        gradients = body.corotation.gradients
-        matrices = step_matrices(gradients, body.volumes, pairs, self.F0, F1, stress)
-        return body.matrix(sweeps.hth * self.dt * body.pattern.assemble(matrices) + body.mass_data)
+        derivative of `residual` (`discrete_gradient.step_matrices`, compiled)."""
+        data = self._system(w, None, self.psi0, sweeps.hth * self.dt)[1]
+        return self.body.matrix(data + self.body.mass_data)
+
+    def _system(
+        self, w: np.ndarray, pairs: np.ndarray | None, psi0: np.ndarray, scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The compiled forces and (scale != 0) scale times the tangent's CSR data."""
+        body, corotation = self.body, self.body.corotation
+        return discrete_gradient_compiled.step_system(
+            corotation.rest,
+            corotation.dofs,
+            corotation.gradients,
+            body.volumes,
+            body.element_constants.spring if pairs is None else pairs,
+            self.F0,
+            self.C0,
+            psi0,
+            self.u0 + self.dt * w,
+            scale != 0.0,
+            scale,
+            body.pattern.entry_slot,
+            body.pattern.nnz,
+        )
 
     def correction(self, sweeps: _Sweeps, w: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """The Newton correction of w on the free DOFs, tangent(w)_ff^{-1} rhs, by GMRES
