@@ -87,8 +87,9 @@ def energy_track(sim: Simulation, seconds: float) -> tuple[float, np.ndarray]:
 def test_a_spinning_strained_body_keeps_energy_and_momenta_over_1000_steps(dim):
     """1000 steps of 1 ms (3 turns) of a free strained body: kinetic + stored energy to 1e-8
     of itself (issue 13), linear momentum to round-off of the nodal momenta and angular
-    momentum to 1e-11 of |L| (the step's equations hold to the residual's rounding floor,
-    `corotational_newton.roundoff_size`, which the conservation follows), where the
+    momentum to 1e-12 of |L| (the step's equations hold to the residual's rounding floor,
+    `corotational_newton.roundoff_size`, which the conservation follows: measured 1.5e-13
+    in 2D, 8.5e-16 in 3D), where the
     midpoint rule of rotations="newton" is off in energy by more than 1e-5 within 100 steps
     (its second-order error, about 1e-4 there; the reason for this option)."""
     body = body_of(dim)
@@ -103,7 +104,7 @@ def test_a_spinning_strained_body_keeps_energy_and_momenta_over_1000_steps(dim):
     P, L = momenta(body, sim.state)
     nodal = np.abs(body.mass_matrix() @ sim.state.v).max()
     assert np.abs(P - P0).max() <= 1e-12 * nodal * body.mesh.n_nodes
-    assert np.abs(L - L0).max() <= 1e-11 * np.linalg.norm(L0)
+    assert np.abs(L - L0).max() <= 1e-12 * np.linalg.norm(L0)
     midpoint = spinning(body, 1e-3, "newton")
     _, midpoint_drift = energy_track(midpoint, 0.1)
     assert midpoint_drift > 1e-5
