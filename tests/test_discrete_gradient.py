@@ -241,3 +241,35 @@ def test_the_compiled_step_is_its_numpy_twin(dim, strain):
         *arguments, F0, C0, psi0, u1, False, 0.0, pattern.entry_slot, pattern.nnz
     )
     assert np.array_equal(alone, forces) and no_data.size == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_at_rest_the_step_matrices_are_half_the_linear_stiffness(dim):
+    """At rest (u0 = u1 = 0, off the origin so that F1 = I only to round-off and dC is
+    rounding) f_alg(x0, x1), symmetric in its ends, has half the energy's Hessian as its
+    derivative by x1: K / 2, the linear elements' stiffness (`Body.spring_data`); the
+    rounding-level gap must not enter it (compiled and numpy alike)."""
+    if dim == 2:
+        mesh = meshgen.rectangle(0.06, 0.03, 7, 4, diagonal="alternating", origin=(-0.03, 0.01))
+    else:
+        mesh = meshgen.box((0.06, 0.03, 0.03), (4, 3, 3), origin=(-0.03, 0.01, 0.2))
+    body = Body(
+        mesh=mesh,
+        material=Elastic(7e4, 0.45),
+        density=1000.0,
+        thickness=0.02,
+        kinematics="corotational",
+    )
+    rest = np.zeros(body.n_dofs)
+    F0, F1, psi0, _, _ = step_forces(body, rest, rest)
+    pairs, corotation, pattern = body.element_constants.spring, body.corotation, body.pattern
+    C0 = right_cauchy_green(F0)
+    _, data = step_system(
+        corotation.rest, corotation.dofs, corotation.gradients, body.volumes, pairs,
+        F0, C0, psi0, rest, True, 1.0, pattern.entry_slot, pattern.nnz,
+    )  # fmt: skip
+    expected = 0.5 * body.spring_data
+    assert np.abs(data - expected).max() <= 1e-12 * np.abs(expected).max()
+    stress = algorithmic_stress(pairs, C0, right_cauchy_green(F1), psi0)
+    matrices = step_matrices(corotation.gradients, body.volumes, pairs, F0, F1, stress)
+    assert np.abs(pattern.assemble(matrices) - expected).max() <= 1e-12 * np.abs(expected).max()

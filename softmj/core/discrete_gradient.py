@@ -19,8 +19,9 @@ F_m = (F_0 + F_1) / 2 do work V S_alg : dC / 2 = V (psi(C_1) - psi(C_0)) on the 
 forces carry no net torque about any point at F_m's positions (sum_a x_a g_a^T = F_m), and sum
 to zero (sum_a g_a = 0): a step that balances them at the midpoint keeps linear and angular
 momentum too. The gap is O(|dC|^3); it is dropped where it is within GAP_ULPS roundings of the
-terms it is the difference of (then the work differs from the energy change by that rounding
-only), so dC -> 0 needs no division by a vanishing dC : dC.
+terms it is the difference of (psi's, and the rounding of the stretches, GAP_ULPS eps^2
+(lam + 2 mu); then the work differs from the energy change by that rounding only), so
+dC -> 0 needs no division by a vanishing dC : dC.
 
 The forces' derivative with respect to the end positions x1 (`step_matrices`): with
 S(C) = 2 dpsi/dC = lam (tr U - d) U^-1 + 2 mu (I - U^-1), moving corner b along axis j by dx
@@ -30,8 +31,9 @@ S(C) = 2 dpsi/dC = lam (tr U - d) U^-1 + 2 mu (I - U^-1), moving corner b along 
 
 with S_alg's derivative DS(C_m)[dC1 / 2] (DS from U's eigenbasis, dU_ij = dC_ij / (s_i + s_j),
 d(U^-1) = -U^-1 dU U^-1) plus the kept gap term's (its derivative is O(|dC|), not small next
-to the rest's error). It is unsymmetric (F_m on the left, F1 inside): its antisymmetric part
-is of the order of the step's turn, which a symmetric midpoint tangent misses.
+to the rest's error; left out where |dC| < TANGENT_GAP_FLOOR |C_m|). It is unsymmetric (F_m
+on the left, F1 inside): its antisymmetric part is of the order of the step's turn, which a
+symmetric midpoint tangent misses.
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ from softmj.core.corotation import Corotation
 
 #: The gap is dropped where it is within this many roundings of the energies it is made of.
 GAP_ULPS = 100.0
+#: The gap term's derivative is left out of the tangent where |dC| < TANGENT_GAP_FLOOR |C_m|:
+#: its rounding (eps |sigma| / |dC|^2) would swamp it there, and leaving it out is a tangent
+#: error of O(|dC|) only (Newton then converges linearly, by that factor an iteration).
+TANGENT_GAP_FLOOR = 1e-6
 
 
 def stretch_energy(pairs: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,10 +96,12 @@ def algorithmic_stress(
     along = np.einsum("eij,eij->e", gradient, dC)
     gap = psi1 - psi0 - along
     squared = np.einsum("eij,eij->e", dC, dC)
+    norm_mid = np.linalg.norm(C_mid, axis=(1, 2))
+    modulus = np.abs(pairs[:, 0]) + 2.0 * np.abs(pairs[:, 1])
     size = (
         np.abs(psi0)
         + np.abs(psi1)
-        + np.linalg.norm(gradient, axis=(1, 2)) * np.linalg.norm(C_mid, axis=(1, 2))
+        + (np.linalg.norm(gradient, axis=(1, 2)) + modulus * np.finfo(float).eps) * norm_mid
     )
     kept = (np.abs(gap) > GAP_ULPS * np.finfo(float).eps * size) & (squared > 0.0)
     factor = np.divide(2.0 * gap, squared, out=np.zeros_like(gap), where=kept)
@@ -153,7 +161,11 @@ def step_matrices(
     moved = np.einsum("eji,ebl->ebjil", F1, gradients).reshape(n_cells, nd, d, d)
     dC = moved + np.swapaxes(moved, 2, 3)  # 2 sym(F1^T dF): dC1 and d(dC); dC_mid = dC / 2
     dS = stress_derivatives(pairs, stress.C_mid, 0.5 * dC)
-    kept = np.flatnonzero(stress.kept)
+    resolved = stress.kept & (
+        np.einsum("eij,eij->e", stress.dC, stress.dC)
+        > (TANGENT_GAP_FLOOR**2) * np.einsum("eij,eij->e", stress.C_mid, stress.C_mid)
+    )
+    kept = np.flatnonzero(resolved)
     if kept.size:  # the gap's derivative: factor = 2 gap / q, q = dC : dC
         X, delta = dC[kept], stress.dC[kept, None]
         _, end_gradient = stretch_energy(pairs[kept], stress.C1[kept])

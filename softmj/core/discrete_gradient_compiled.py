@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from softmj.core.discrete_gradient import GAP_ULPS
+from softmj.core.discrete_gradient import GAP_ULPS, TANGENT_GAP_FLOOR
 
 EPS = np.finfo(np.float64).eps
 
@@ -156,7 +156,10 @@ def step_system(
                 norm_gradient += half_S[i, j] ** 2
                 norm_mid += C_mid[i, j] ** 2
         gap = psi1 - psi0[e] - along
-        size = abs(psi0[e]) + abs(psi1) + np.sqrt(norm_gradient * norm_mid)
+        modulus = abs(lam) + 2.0 * abs(mu)
+        size = (
+            abs(psi0[e]) + abs(psi1) + (np.sqrt(norm_gradient) + modulus * EPS) * np.sqrt(norm_mid)
+        )
         kept = abs(gap) > GAP_ULPS * EPS * size and squared > 0.0
         factor = 2.0 * gap / squared if kept else 0.0
         for i in range(d):
@@ -177,7 +180,8 @@ def step_system(
                 forces[dofs[e, a * d + i]] += V * total
         if not assemble:
             continue
-        if kept:
+        resolved = kept and squared > TANGENT_GAP_FLOOR**2 * norm_mid
+        if resolved:
             _gradient(lam, mu, s_end, N_end, end_gradient)
         trace_U = 0.0
         for i in range(d):
@@ -213,7 +217,7 @@ def step_system(
                         for q in range(d):
                             total += N[i, p] * dU[p, q] * N[m, q]
                     dS[i, m] = total
-            if kept:
+            if resolved:
                 d_gap, along_X, dS_dC = 0.0, 0.0, 0.0
                 for i in range(d):
                     for m in range(d):
