@@ -64,6 +64,8 @@ GMRES_RTOL = 1e-8
 #: A GMRES solution is used when its true residual is below this fraction of the right-hand
 #: side, though its own (preconditioned) test did not pass: an inexact Newton step still.
 GMRES_ACCEPT = 1e-6
+#: GMRES iterations between restarts (each restart cycle allocates that many vectors).
+GMRES_RESTART = 30
 
 
 @dataclass(frozen=True)
@@ -160,8 +162,8 @@ class DiscreteGradientStep:
                 rhs,
                 rtol=GMRES_RTOL,
                 atol=0.0,
-                restart=corotational.MAX_ITERATIONS,
-                maxiter=1,
+                restart=GMRES_RESTART,  # it keeps restart + 1 vectors of the DOFs' size
+                maxiter=-(-corotational.MAX_ITERATIONS // GMRES_RESTART),
                 M=spla.LinearOperator(T_free.shape, matvec=precondition),
                 callback=lambda _, steps=steps: steps.__setitem__(0, steps[0] + 1),
                 callback_type="pr_norm",
