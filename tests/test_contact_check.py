@@ -7,8 +7,10 @@ worked out beside each case). On stepped bodies the conditions are the complemen
 conditions themselves (zero), held to a stated tolerance above the solves' own: the
 contact solve's residual is below rtol = 1e-10 of its velocity scale, the scale V the check
 uses, for linear bodies, whose step velocity is exactly the solve's prediction
-w_free + R f; a corotational step's velocities match the solve's prediction to MATCH_RTOL
-= 1e-8 of the body's largest speed.
+w_free + R f (tolerance 1e-8); a corotational step's velocities match the solve's
+prediction to MATCH_RTOL = 1e-8 of the body's largest speed or SETTLED_SIZES = 1e-10 body
+sizes over the step, about 2e-7 of V for a cube settling on a table (tolerance 1e-6, the
+coupled grasp's contact rtol too).
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ from softmj.core.contact import ContactSet
 from softmj.core.contact_check import Violations, violations
 from softmj.core.integrators.context import StepContext
 from softmj.core.obstacles import ObstacleContact, StaticObstacle
+from softmj.coupling import CoSimulation, Phase, ScenarioRunner
+from softmj.demos.grasp_lift_3d import LIFT, SQUEEZE, build, scenario
+from softmj.demos.grasp_turn_3d import TURN_TIME
 from softmj.errors import ContactError
 
 G = 9.81
@@ -189,3 +194,70 @@ def test_linear_contacts_meet_the_conditions_to_the_solves_tolerance():
     found = stepped(sim, contact, 40)
     assert len(found) > 30
     assert largest(found) < 1e-8
+
+
+def pressed_and_turned(n: int = 4) -> tuple[Simulation, ObstacleContact]:
+    """A corotational 4 cm cube on a floor (mu 0.5), pressed by 2 N on its top and turned
+    about z by a 0.02 N m couple on it, about what its friction can hold: its bottom
+    nodes slip, some slowly."""
+    s = 0.04
+    mesh = box((s,) * 3, (n,) * 3, origin=(-s / 2, -s / 2, 0.0))
+    material = KelvinVoigt(1e5, 5.0, 0.3)
+    body = Body(mesh=mesh, material=material, density=1000.0, kinematics="corotational")
+    sim = Simulation(body, dt=DT, gravity=(0.0, 0.0, -G))
+    top = mesh.nodes_where(lambda p: p[:, 2] > s - 1e-9)
+    sim.add_load("press", top, np.array([[0.0, 0.0, -2.0 / top.size]]))
+    arms = mesh.points[top] - mesh.points[top].mean(axis=0)
+    arms[:, 2] = 0.0
+    sim.add_load("turn", top, 0.02 * np.cross([0.0, 0.0, 1.0], arms) / (arms**2).sum())
+    return sim, ObstacleContact(body, [StaticObstacle(kind="plane", friction=0.5)], margin=1e-3)
+
+
+def test_corotational_contacts_meet_the_conditions_to_the_match_tolerance():
+    # the spinning cube's nodes near the floor that carry no force were once matched to no
+    # velocity: one ended a step 2.5e-4 V into the floor (5 x 5 x 5 nodes, step 34)
+    sim, contact = spinning_cube("corotational")
+    found = stepped(sim, contact, 40)
+    assert len(found) > 30
+    assert largest(found) < 1e-6
+    sim, contact = pressed_and_turned()
+    assert largest(stepped(sim, contact, 40)) < 1e-6
+
+
+@pytest.mark.slow
+def test_a_corotational_grasp_turn_meets_the_conditions_to_the_match_tolerance():
+    # grasp_turn_3d's phases at a tenth of their length on a 4 x 4 x 4-node cube: turned by
+    # 90 degrees, put down on its side and let go, its unloaded nodes on the table were
+    # once matched to no velocity (8.6e-4 V into the table while it rests)
+    cosim = build(
+        "three_element", DT, 4, "cube", model="gripper_wrist.xml", kinematics="corotational"
+    )
+    soft = cosim.soft("cube")
+    turn = Phase(0.1 * TURN_TIME, targets={"act_turn": np.pi / 2}, interpolation="smooth")
+    solve, free, found = soft.solver.solve, [], []
+
+    def recording(context: StepContext, contacts: ContactSet, dim: int):
+        if not free:
+            free.append(context.w_free.copy())
+        return solve(context, contacts, dim)
+
+    def observe(c: CoSimulation) -> None:
+        if free and soft.last_candidates.size:
+            held = soft.sim.problem.constraints.active(c.time - DT, tol=1e-9 * DT).dofs
+            found.append(
+                violations(
+                    soft.last_candidates,
+                    soft.last_forces,
+                    soft.state.w,
+                    free[0],
+                    DT,
+                    soft.solver.max_push_out_speed,
+                    held,
+                )
+            )
+        free.clear()
+
+    soft.solver.solve = recording
+    ScenarioRunner(cosim, scenario(SQUEEZE, LIFT, 0.1, 0.1, carry=[turn])).run(observe=observe)
+    assert len(found) > 200
+    assert largest(found) < 1e-6

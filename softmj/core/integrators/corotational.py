@@ -79,8 +79,9 @@ SETTLED_SIZES = 1e-10
 #: Sweeps (rotations from the last solve, solve again) after which a step fails.
 MAX_SWEEPS = 50
 #: Contact forces match the step's response when the velocities the contact solve predicted
-#: at the loaded nodes are those the sweeps settle on, to this fraction of the largest (or to
-#: the sweeps' floor of SETTLED_SIZES body sizes over the step, for a body at rest).
+#: are those the sweeps settle on at every DOF (an unloaded candidate contact too: one the
+#: settled step pushes into its obstacle without a force), to this fraction of the largest
+#: (or to the sweeps' floor of SETTLED_SIZES body sizes over the step, for a body at rest).
 MATCH_RTOL = 1e-8
 #: Contact solves per step after which the match fails.
 MAX_MATCHES = 30
@@ -491,10 +492,11 @@ def corotational_step(
 
     With `contact`, the contact solve sees the responses of the kept factor turned to the
     body's mean rotation (`TurnedResponses`), an approximation of the step's own: after the
-    sweeps settle w under its forces, the velocities it predicted at the loaded DOFs are
-    compared with the settled ones, and the solve is repeated with its free velocity shifted
-    by the difference until they agree to MATCH_RTOL (a fixed point: the forces are then
-    those of the step's own response)."""
+    sweeps settle w under its forces, the velocities it predicted are compared with the
+    settled ones at every DOF (the callback's contacts are not known here, and a contact
+    that carries no force must not penetrate either), and the solve is repeated with its
+    free velocity shifted by the difference until they agree to MATCH_RTOL (a fixed point:
+    the forces are then those of the step's own response)."""
     body = problem.body
     modes = ModeCoefficients.of(body.mode_taus, dt, theta)
     sweeps = _Sweeps(theta, system, problem, state, dt, modes, rotations)
@@ -559,14 +561,11 @@ def _match_contacts(
         predicted = seen + responses.apply(force)
         w[:] = predicted
         R, residual = sweeps.settle(w, force)
-        loaded = responses.node_dofs(np.flatnonzero(force))
-        if not loaded.size:
+        mismatch = w - predicted
+        scale = float(np.abs(w).max(initial=0.0))
+        if np.abs(mismatch).max(initial=0.0) <= MATCH_RTOL * scale + sweeps.velocity_floor:
             return force, R, residual
-        mismatch = w[loaded] - predicted[loaded]
-        scale = float(np.abs(w[loaded]).max(initial=0.0))
-        if np.abs(mismatch).max() <= MATCH_RTOL * scale + sweeps.velocity_floor:
-            return force, R, residual
-        shift[loaded] += mismatch
+        shift += mismatch
         if solves == REFACTOR_MATCHES:  # the kept responses are too far off: the step's own
             system._refactor(sweeps.S, sweeps.turn)  # this module's own class
             responses = TurnedResponses(system.responses(), system.turn_since(sweeps.turn), d)
