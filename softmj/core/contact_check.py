@@ -65,9 +65,9 @@ def violations(
 ) -> Violations:
     """How far the contacts (their set of the step) and their forces on the body [N] (c, dim)
     are from Signorini and Coulomb on the step's mean velocity w [m/s] (n_dofs,) over dt [s]
-    (module docstring), w_free (n_dofs,) its mean velocity without contact forces (for the
-    scale); `max_push_out_speed` as the solver's, `held` the DOFs held by
-    constraints over the step (None: none)."""
+    (module docstring); w_free (n_dofs,) is its mean velocity without contact forces (for
+    the scale), `max_push_out_speed` the solver's and `held` the DOFs held by constraints
+    over the step (None: none)."""
     c, dim = contacts.size, contacts.dim
     forces = np.asarray(forces, float)
     if forces.shape != (c, dim):
