@@ -41,11 +41,13 @@ def small_push(integrator) -> np.ndarray:
 
 
 def test_exponential_matches_radau():
-    """Exact vs Radau(rtol 1e-10) at the ends of the solver's integration stretches (Radau's
-    own step ends there, so its order-3 dense output plays no part)."""
+    """Exact vs Radau (its default rtol 1e-8, atol 1e-12) at the ends of the solver's
+    integration stretches (Radau's own step ends there, so its order-3 dense output plays no
+    part): within 1e-10 of the 2 mm push (measured 2e-13 of it; rtol 1e-9: 6e-15, in 2.4x the
+    CPU time)."""
     exact = small_push("exponential")
-    radau = small_push(Reference("Radau", rtol=1e-10, atol=1e-15))
-    assert np.max(np.abs(exact - radau)) < 1e-8 * 2e-3
+    radau = small_push(Reference("Radau"))
+    assert np.max(np.abs(exact - radau)) < 1e-10 * 2e-3
 
 
 def test_exponential_does_not_depend_on_its_step():
