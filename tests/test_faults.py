@@ -266,8 +266,8 @@ def softmj_run(argv: list[str], prelude: str = "") -> subprocess.Popen:
 
 def wait_for(process: subprocess.Popen, text: str, timeout: float = 300.0) -> str:
     """Read the process's stderr until a line holds `text`; that line. The timeout only
-    bounds a hung run: 10 simulated seconds of the tiny scene took 75 s on a 2-core machine
-    running four other jobs (under 10 s idle)."""
+    bounds a hung run: the tiny scene had not reached 5 simulated seconds after 60 s on a
+    2-core machine running four other jobs."""
     deadline = time.monotonic() + timeout
     assert process.stderr is not None
     while time.monotonic() < deadline:
