@@ -3,8 +3,8 @@ coupled step keeps.
 
 Expected values: the inverse of a matrix turned blockwise by a rotation P is the inverse
 turned alike, (P S P^T)^-1 = P S^-1 P^T (P orthogonal), computed here with numpy's dense
-inverse; and Signorini's conditions on the velocities the step ended with (a loaded contact
-closes its gap at the end of the step, none penetrates), computed here from the state.
+inverse. Signorini's and Coulomb's conditions on the velocities a step ended with are checked
+in tests/test_contact_check.py.
 """
 
 from __future__ import annotations
