@@ -64,24 +64,29 @@ def solve_static(body: Body, fixed_dofs: np.ndarray, force: np.ndarray, u_fixed=
     return u
 
 
-def cook_tip(n: int, volumetric: str, diagonal: str) -> float:
-    """Tip deflection of Cook's membrane (48/44/16, clamped left, shear F on the right edge)."""
+def cook_membrane(
+    n: int, diagonal: str, total: float = COOK_FORCE
+) -> tuple[Mesh, np.ndarray, np.ndarray, np.ndarray]:
+    """Cook's membrane (48/44/16) on n x n squares: the mesh, its clamped left nodes, its
+    right-edge nodes from bottom to top and the nodal force (n_dofs,) of a total shear
+    `total` [N] spread evenly over the right edge."""
     unit = rectangle(1.0, 1.0, n + 1, n + 1, diagonal=diagonal)
     xi, eta = unit.points.T
     points = np.stack([48.0 * xi, 44.0 * xi + eta * (44.0 - 28.0 * xi)], axis=1)
-    body = Body(
-        mesh=Mesh(points=points, cells=unit.cells),
-        material=Elastic(COOK_E, COOK_NU),
-        density=1.0,
-        volumetric=volumetric,
-    )
+    mesh = Mesh(points=points, cells=unit.cells)
     right = np.flatnonzero(np.isclose(xi, 1.0))
     right = right[np.argsort(eta[right])]
-    force = np.zeros(body.n_dofs)
+    force = np.zeros(mesh.n_dofs)
     for a, b in zip(right[:-1], right[1:], strict=True):  # equal segments: F / n each
-        force[2 * a + 1] += 0.5 * COOK_FORCE / n
-        force[2 * b + 1] += 0.5 * COOK_FORCE / n
-    left = np.flatnonzero(np.isclose(xi, 0.0))
+        force[2 * a + 1] += 0.5 * total / n
+        force[2 * b + 1] += 0.5 * total / n
+    return mesh, np.flatnonzero(np.isclose(xi, 0.0)), right, force
+
+
+def cook_tip(n: int, volumetric: str, diagonal: str) -> float:
+    """Tip deflection of Cook's membrane (clamped left, shear F on the right edge)."""
+    mesh, left, right, force = cook_membrane(n, diagonal)
+    body = Body(mesh=mesh, material=Elastic(COOK_E, COOK_NU), density=1.0, volumetric=volumetric)
     u = solve_static(body, np.concatenate([2 * left, 2 * left + 1]), force)
     return float(u[2 * right[-1] + 1])
 
@@ -127,10 +132,10 @@ def quarter_tube(counts: tuple[int, int, int]) -> Mesh:
     return Mesh(points=np.stack([r * np.cos(theta), r * np.sin(theta), z], 1), cells=grid.cells)
 
 
-def tube_inner_displacement(counts: tuple[int, int, int], volumetric: str) -> float:
-    """Mean radial displacement of the bore [m] under pressure TUBE_P, u_z = 0 everywhere."""
-    mesh = quarter_tube(counts)
-    body = Body(mesh=mesh, material=Elastic(TUBE_E, TUBE_NU), density=1.0, volumetric=volumetric)
+def tube_loads(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quarter tube's bore nodes (bool, n_nodes), nodal forces of the pressure TUBE_P on
+    the bore (n_dofs,) and supported DOFs: u_z = 0 everywhere (plane strain) and the
+    symmetry planes."""
     x, y, _ = mesh.points.T
     radius = np.hypot(x, y)
     bore = np.isclose(radius, TUBE_A)
@@ -148,8 +153,21 @@ def tube_inner_displacement(counts: tuple[int, int, int], volumetric: str) -> fl
     fixed = [3 * np.arange(mesh.n_nodes) + 2]  # plane strain
     fixed.append(3 * np.flatnonzero(np.isclose(x, 0.0)))  # symmetry planes
     fixed.append(3 * np.flatnonzero(np.isclose(y, 0.0)) + 1)
-    u = solve_static(body, np.unique(np.concatenate(fixed)), force.ravel()).reshape(-1, 3)
+    return bore, force.ravel(), np.unique(np.concatenate(fixed))
+
+
+def bore_displacement(mesh: Mesh, bore: np.ndarray, u: np.ndarray) -> float:
+    """Mean radial displacement [m] of the bore nodes at displacement u (n_dofs,)."""
+    u = u.reshape(-1, 3)
     return float(np.mean(np.einsum("ni,ni->n", u[bore, :2], mesh.points[bore, :2]) / TUBE_A))
+
+
+def tube_inner_displacement(counts: tuple[int, int, int], volumetric: str) -> float:
+    """Mean radial displacement of the bore [m] under pressure TUBE_P, u_z = 0 everywhere."""
+    mesh = quarter_tube(counts)
+    body = Body(mesh=mesh, material=Elastic(TUBE_E, TUBE_NU), density=1.0, volumetric=volumetric)
+    bore, force, fixed = tube_loads(mesh)
+    return bore_displacement(mesh, bore, solve_static(body, fixed, force))
 
 
 def lame_tube_bore() -> float:
@@ -441,16 +459,15 @@ def test_maxwell_plate_relaxes_after_the_closed_form_with_every_operator():
 # --- options -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("volumetric", ["averaged", "nodal"])
-def test_corotational_kinematics_is_a_named_error(volumetric):
-    pattern = rf"body 'dough': volumetric = '{volumetric}' is not yet supported with corotational"
+def test_nodal_with_corotational_kinematics_is_a_named_error():
+    pattern = r"body 'dough': volumetric = 'nodal' is not supported with corotational"
     with pytest.raises(MaterialError, match=pattern):
         Body(
             mesh=rectangle(0.1, 0.1, 3, 3),
             material=Elastic(1e5, 0.45),
             density=1000.0,
             kinematics="corotational",
-            volumetric=volumetric,
+            volumetric="nodal",
             name="dough",
         )
 
@@ -507,12 +524,14 @@ def test_scene_bad_volumetric_names_the_file_and_key(tmp_path):
     assert "'mean'" in message
 
 
-def test_scene_averaged_corotational_names_the_body(tmp_path):
+def test_scene_averaged_corotational_builds_and_nodal_corotational_names_the_body(tmp_path):
+    body = scene_body(tmp_path, 'volumetric = "averaged"\nkinematics = "corotational"\n')
+    assert (body.volumetric, body.kinematics) == ("averaged", "corotational")
     with pytest.raises(SceneError) as error:
-        scene_body(tmp_path, 'volumetric = "averaged"\nkinematics = "corotational"\n')
+        scene_body(tmp_path, 'volumetric = "nodal"\nkinematics = "corotational"\n')
     message = str(error.value)
     assert message.startswith(f"{tmp_path / 'dough.toml'}: bodies[0]: "), message
-    assert "body 'dough'" in message and "not yet supported with corotational" in message
+    assert "body 'dough'" in message and "not supported with corotational" in message
 
 
 @pytest.mark.parametrize("volumetric", ["averaged", "nodal"])

@@ -22,7 +22,9 @@ Maxwell memory is then a strain per element in its own frame, `element_constants
 "averaged" (J_lam from the nodally averaged volumetric strain of `softmj.core.volumetric`, which
 does not lock as nu -> 0.5) or "nodal" (that J_lam, and J_mu mostly from the nodally averaged
 strain as well, which also frees coarse meshes in bending); the last two live on the 2-ring
-pattern.
+pattern. A corotational body takes "standard" or "averaged" (`softmj.core.corotation_volumetric`:
+its averaged volumetric strain is that of the elements' co-rotated strains, frame-invariant);
+"nodal" is refused there.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from softmj.core.validate import positive
 from softmj.core.volumetric import (
     NODAL_STABILIZATION,
     VOLUMETRIC,
+    TraceAverage,
     Volumetric,
     averaged_lambda_operator,
     nodal_mu_operator,
@@ -177,10 +180,12 @@ class Body:
                 f"body {self.name!r}: volumetric must be one of {VOLUMETRIC}, "
                 f"got {self.volumetric!r}"
             )
-        if self.volumetric != "standard" and self.kinematics == "corotational":
+        if self.volumetric == "nodal" and self.kinematics == "corotational":
             raise MaterialError(
-                f"body {self.name!r}: volumetric = {self.volumetric!r} is not yet supported with "
-                "corotational kinematics"
+                f"body {self.name!r}: volumetric = 'nodal' is not supported with corotational "
+                "kinematics (its mu channel averages whole strain tensors at the nodes, which "
+                "the elements' co-rotated frames do not share); use volumetric = 'averaged', "
+                "whose volumetric strain is frame-invariant"
             )
         mesh = self.mesh
         regions = mesh.regions
@@ -335,6 +340,12 @@ class Body:
     def corotation(self) -> Corotation:
         """The elements as corotational kinematics needs them (`softmj.core.corotation`)."""
         return Corotation.of(self.mesh)
+
+    @cached_property
+    def trace_average(self) -> TraceAverage:
+        """The nodal averaging of element volumetric strains of an "averaged" corotational body
+        (`softmj.core.volumetric.TraceAverage`, `softmj.core.corotation_volumetric`)."""
+        return TraceAverage.of(self.mesh, self.volumes)
 
     @property
     def n_strain(self) -> int:

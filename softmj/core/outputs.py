@@ -27,12 +27,30 @@ def lame_products(pairs: np.ndarray, strain: np.ndarray, dim: int) -> np.ndarray
     return pairs[:, :1] * (strain @ I_lam.T) + pairs[:, 1:] * (strain @ I_mu.T)
 
 
+def channel_stress(body: Body, pairs: np.ndarray, strain: np.ndarray) -> np.ndarray:
+    """The stress of element strains (n_cells, n_strain) under Lamé pairs (n_cells, 2) as the
+    body's channels make it: `lame_products`, except that an "averaged" body's lambda part is
+    lam times the nodally averaged trace (`softmj.core.volumetric.TraceAverage.smoothed`), so
+    that sum_e V_e a_e . stress_e is its averaged energy form."""
+    if body.volumetric == "standard":
+        return lame_products(pairs, strain, body.dim)
+    if body.volumetric != "averaged":
+        raise ValueError(
+            f"body {body.name!r}: volumetric = {body.volumetric!r} has no element stress form"
+        )
+    I_lam, I_mu = lame_operators(body.dim)
+    trace = I_lam[0]  # I_lam = t t^T, t the normal components' indicator
+    averaged = body.trace_average.smoothed(pairs[:, 0] * (strain @ trace))
+    return pairs[:, 1:] * (strain @ I_mu.T) + averaged[:, None] * trace
+
+
 def term_form(body: Body, term: Term, a: np.ndarray, b: np.ndarray) -> float:
     """sum_e V_e a_e . (lam I_lam + mu I_mu) b_e over the term's region [J for strains and
-    stresses]: the energy form of one stress term on element strains (n_cells, n_strain)."""
+    stresses]: the energy form of one stress term on element strains (n_cells, n_strain),
+    its lambda part nodally averaged for an "averaged" body (`channel_stress`)."""
     inside = body.mesh.regions == term.region
     pair = np.where(inside[:, None], [[term.lam, term.mu]], 0.0)
-    return stress_form(body, a, lame_products(pair, b, body.dim))
+    return stress_form(body, a, channel_stress(body, pair, b))
 
 
 def stress_form(body: Body, a: np.ndarray, stress: np.ndarray) -> float:

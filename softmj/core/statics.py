@@ -16,7 +16,9 @@ A linear body's balance is one solve. A corotational body's (`softmj.core.corota
 nonlinear, f_int(u) = sum_e R_e K_e (R_e^T x_e - X_e) with R_e the element's rotation at u:
 it is solved by fixed-point iteration on the warped stiffness K_R = sum_e V B'^T D B'
 (B' = B R^T, the corotational step's matrix without its geometric term), solving
-K_R(u_k) du = f - f_int(u_k) until an update moves no DOF by more than UPDATE_RTOL of |u|.
+K_R(u_k) du = f - f_int(u_k) until an update moves no DOF by more than UPDATE_RTOL of |u|,
+or, below STALL_RTOL of |u|, no longer shrinks: the iteration's linear convergence has then
+reached the round-off of f_int, which grows with lam / mu (about 1e-12 of |u| at nu = 0.4999).
 Without the geometric term the iteration converges linearly, the slower the more the
 elements turn (a clamped 4:1 bar bent by a dead pressure to a tip deflection of 0.4 of its
 length: 16 iterations; 0.8: about 50); very large rotations or a load near a limit point
@@ -31,18 +33,21 @@ import numpy as np
 
 from softmj.core.body import Body
 from softmj.core.constraints import ActiveSet
+from softmj.core.corotation_volumetric import MU_ONLY, lambda_matrix_data
 from softmj.core.integrators.corotational import (
     element_forces,
     element_operator,
     turned_strain_matrices,
 )
 from softmj.core.linsolve import Factorization
-from softmj.core.outputs import corotated_strain, lame_products
+from softmj.core.outputs import channel_stress, corotated_strain
 from softmj.core.problem import Problem
 from softmj.errors import SolverError
 
 #: A corotational solve stops once an update moves no DOF by more than this fraction of |u|.
 UPDATE_RTOL = 1e-12
+#: ... or once an update below this fraction of |u| is no smaller than the one before it.
+STALL_RTOL = 1e-9
 #: Fixed-point iterations after which a corotational solve fails.
 MAX_ITERATIONS = 100
 
@@ -105,13 +110,16 @@ def _corotational(
     """Fixed-point iteration on the warped stiffness from u (supports set; module docstring)."""
     body = problem.body
     springs = body.element_constants.spring
+    last = np.inf
     for iteration in range(1, MAX_ITERATIONS + 1):
-        internal, turned = _internal_force(body, u, springs)
-        K = body.matrix(body.pattern.assemble(element_operator(body, turned, springs)))
+        internal, turned, R = _internal_force(body, u, springs)
+        K = body.matrix(_warped_stiffness(body, turned, R, springs))
         update = Factorization(K[free][:, free], what).solve((force - internal)[free])
         u[free] += update
-        size = np.abs(update).max(initial=0.0)
-        if size <= UPDATE_RTOL * np.abs(u).max(initial=0.0):
+        size, scale = np.abs(update).max(initial=0.0), np.abs(u).max(initial=0.0)
+        stalled = last <= size <= STALL_RTOL * scale
+        last = size
+        if size <= UPDATE_RTOL * scale or stalled:
             reactions = (_internal_force(body, u, springs)[0] - force)[active.dofs]
             return StaticSolution(t, u, active.split(reactions), iteration)
     raise SolverError(
@@ -124,10 +132,22 @@ def _corotational(
 
 def _internal_force(
     body: Body, u: np.ndarray, springs: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The springs' corotational force f_int(u) (n_dofs,) [N] and the elements' turned strain
-    matrices B' = B R^T at u (`softmj.core.integrators.corotational`)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The springs' corotational force f_int(u) (n_dofs,) [N], the elements' turned strain
+    matrices B' = B R^T at u (`softmj.core.integrators.corotational`) and their rotations R
+    (an "averaged" body's lambda channel nodally averaged, `outputs.channel_stress`)."""
     R = body.corotation.rotations(u)[0]
     turned = turned_strain_matrices(body, R)
-    stress = lame_products(springs, corotated_strain(body, R, u), body.dim)
-    return element_forces(body, turned, stress), turned
+    stress = channel_stress(body, springs, corotated_strain(body, R, u))
+    return element_forces(body, turned, stress), turned, R
+
+
+def _warped_stiffness(
+    body: Body, turned: np.ndarray, R: np.ndarray, springs: np.ndarray
+) -> np.ndarray:
+    """K_R's CSR data: the element operators of the springs, an "averaged" body's lambda
+    channel from `softmj.core.corotation_volumetric` instead."""
+    if body.volumetric != "averaged":
+        return body.pattern.assemble(element_operator(body, turned, springs))
+    data = body.pattern.assemble(element_operator(body, turned, springs * MU_ONLY))
+    return data + lambda_matrix_data(body, R, springs[:, 0])

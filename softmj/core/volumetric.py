@@ -61,6 +61,7 @@ Uniform strains are reproduced (eps_n is then every element's strain), so the pa
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
@@ -145,3 +146,69 @@ def nodal_mu_operator(
     _, I_mu = lame_operators(mesh.dim)
     weight = sp.kron(sp.diags(_inverse_volumes(node_volumes)), I_mu, format="csr")
     return (S.T @ weight @ S).tocsr()
+
+
+@dataclass(frozen=True, eq=False)
+class TraceAverage:
+    """The nodal averaging of element scalars behind J_lam_avg (module docstring), made once per
+    body: theta_n = sum_{e at n} V_e / (d + 1) s_e / V_n, per region like the operators above.
+
+    A corotational "averaged" body averages its elements' co-rotated volumetric strains with it
+    (`softmj.core.corotation_volumetric`), which no fixed matrix G can: G turns with the elements.
+
+    Attributes:
+        corner_rows: (n_cells, d + 1) the averaging row of each element corner, one row per
+            (region, node) pair the mesh has.
+        shares: (n_cells,) V_e / (d + 1), each element's share at each corner [m^3 in 3D].
+        row_volumes: (n_rows,) V_n, each row's collected volume (all positive).
+        indptr, indices: the CSR structure (n_rows, n_dofs) of a collection matrix such as G,
+            whose entry (row of corner a of element e, DOF k of e) is summed into the slot
+            entry_slot[e, a, k] of its data (`collection`).
+    """
+
+    corner_rows: np.ndarray
+    shares: np.ndarray
+    row_volumes: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+    entry_slot: np.ndarray
+    n_dofs: int
+
+    @classmethod
+    def of(cls, mesh: Mesh, volumes: np.ndarray) -> TraceAverage:
+        keys = mesh.regions.astype(np.int64)[:, None] * mesh.n_nodes + mesh.cells
+        _, rows = np.unique(keys, return_inverse=True)
+        rows = rows.reshape(mesh.cells.shape)
+        shares = volumes / mesh.cells.shape[1]
+        row_volumes = np.bincount(rows.ravel(), np.repeat(shares, mesh.cells.shape[1]))
+        dofs = cell_dofs(mesh)
+        entries = rows[:, :, None].astype(np.int64) * mesh.n_dofs + dofs[:, None, :]
+        unique, slot = np.unique(entries.ravel(), return_inverse=True)
+        indptr = np.searchsorted(unique // mesh.n_dofs, np.arange(row_volumes.size + 1))
+        indices = unique % mesh.n_dofs
+        return cls(
+            rows, shares, row_volumes, indptr, indices, slot.reshape(entries.shape), mesh.n_dofs
+        )
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.row_volumes.size)
+
+    def nodal(self, scalars: np.ndarray) -> np.ndarray:
+        """theta (n_rows,) of element scalars s (n_cells,): each row's volume-weighted mean."""
+        corners = self.corner_rows.shape[1]
+        collected = np.bincount(
+            self.corner_rows.ravel(), np.repeat(self.shares * scalars, corners), self.n_rows
+        )
+        return collected / self.row_volumes
+
+    def collection(self, entries: np.ndarray) -> sp.csr_matrix:
+        """The (n_rows, n_dofs) matrix summing entries[e, a, k] (n_cells, d + 1, nd) at the row
+        of element e's corner a and its DOF k: G has entries V_e / (d + 1) tr(B_e)."""
+        data = np.bincount(self.entry_slot.ravel(), entries.ravel(), self.indices.size)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_rows, self.n_dofs))
+
+    def smoothed(self, scalars: np.ndarray) -> np.ndarray:
+        """Each element's mean over its corners of theta (n_cells,): sum_e V_e a_e smoothed(b)_e
+        = sum_n V_n theta_n(a) theta_n(b), the averaged channel's energy form."""
+        return self.nodal(scalars)[self.corner_rows].mean(axis=1)

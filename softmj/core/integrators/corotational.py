@@ -53,6 +53,7 @@ from softmj.core import corotation_compiled, outputs
 from softmj.core.body import Body, Term
 from softmj.core.constraints import ActiveSet
 from softmj.core.corotation import polar_rotations
+from softmj.core.corotation_volumetric import averaged_pass
 from softmj.core.energy import StepEnergy, work_terms
 from softmj.core.fem import lame_operators
 from softmj.core.integrators.context import RESPONSE_SERIALS, ContactCallback, StepContext
@@ -60,7 +61,7 @@ from softmj.core.integrators.corotational_newton import newton_settle
 from softmj.core.integrators.responses import Responses
 from softmj.core.integrators.theta_rule import ModeCoefficients, prescribed_velocities
 from softmj.core.linsolve import Factorization
-from softmj.core.outputs import corotated_strain, lame_products, stress_form
+from softmj.core.outputs import channel_stress, corotated_strain, lame_products, stress_form
 from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
 
@@ -271,12 +272,16 @@ def element_pass(
     `assemble`, the element matrices of the pairs matrix_pairs (n_cells, 2) summed into CSR
     data. `guess` (n_cells, d, d), rotations near those at u_start (the last pass's end
     rotations), lets each be found in a few cheap steps (None: from scratch); the results
-    are the same to round-off. Returns the rotations at the theta point and the end, the
+    are the same to round-off (an "averaged" body: `corotation_volumetric.averaged_pass`).
+    Returns the rotations at the theta point and the end, the
     forces, the data and the co-rotated strains at the theta point, the end and the start
     (n_cells, n_strain)."""
     corotation = body.corotation
     if guess is None:
         guess = np.empty((0, body.dim, body.dim))
+    if body.volumetric == "averaged":  # its lambda channel from nodally averaged traces
+        args = (u_start, u_theta, u_end, h, rate_pairs, mode_stress, matrix_pairs, assemble)
+        return averaged_pass(body, *args, guess)
     return corotation_compiled.turned_system(
         corotation.rest,
         corotation.dofs,
@@ -367,7 +372,7 @@ class _Sweeps:
         self.mode_stress = np.zeros((body.mesh.n_cells, body.n_strain))
         self.rate_pairs = constants.dashpot.copy()
         for m in range(body.n_modes):
-            memory = lame_products(constants.modes[m], state.zeta[m], dim)
+            memory = channel_stress(body, constants.modes[m], state.zeta[m])
             self.held_before += 0.5 * stress_form(body, state.zeta[m], memory)
             self.mode_stress += modes.theta_zeta[m] * memory
             self.rate_pairs += modes.theta_w[m] * constants.modes[m]
@@ -459,7 +464,7 @@ class _Sweeps:
         """Kinetic + stored energy [J] at t0: the springs' on the start's co-rotated strains
         (taken by the first sweep's element pass) and the memory's and momentum's products."""
         start = self.strain_start
-        springs = lame_products(self.body.element_constants.spring, start, self.body.dim)
+        springs = channel_stress(self.body, self.body.element_constants.spring, start)
         return self.held_before + 0.5 * stress_form(self.body, start, springs)
 
     def strains(self, R: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -496,6 +501,12 @@ def corotational_step(
     by the difference until they agree to MATCH_RTOL (a fixed point: the forces are then
     those of the step's own response)."""
     body = problem.body
+    if rotations == "newton" and body.volumetric != "standard":
+        raise SolverError(
+            f"body {body.name!r}: rotations = 'newton' has no tangent for volumetric = "
+            f"{body.volumetric!r} (`softmj.core.corotation_volumetric`); use 'lagged' or "
+            "'settled'"
+        )
     modes = ModeCoefficients.of(body.mode_taus, dt, theta)
     sweeps = _Sweeps(theta, system, problem, state, dt, modes, rotations)
     target, errors = prescribed_velocities(problem, state, active, dt)
