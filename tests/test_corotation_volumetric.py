@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from softmj.bench import volumetric as bench_volumetric
 from softmj.core import meshgen
 from softmj.core.body import Body
 from softmj.core.energy import EnergyAccount, stored_energies
@@ -362,3 +363,10 @@ def test_newton_rotations_are_refused_for_an_averaged_body():
     sim = Simulation(body, dt=1e-3, integrator=Implicit(rotations="newton"))
     with pytest.raises(SolverError, match=r"body 'dough': rotations = 'newton' .*'averaged'"):
         sim.step()
+
+
+def test_the_volumetric_bench_times_both_corotational_options():
+    """`softmj bench volumetric`'s corotational figures on a tiny mesh: positive and finite."""
+    mesh = meshgen.rectangle(0.1, 0.1, 5, 5, diagonal="other")
+    for option in bench_volumetric.COROTATIONAL:
+        assert 0.0 < bench_volumetric.measure_corotational(mesh, option, quick=True) < np.inf

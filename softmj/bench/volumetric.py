@@ -5,7 +5,9 @@ cubes of 6 tetrahedra; quick: 16 x 16 and 5 x 5 x 5) and each `volumetric` optio
 this one process with the options alternating in rounds, best of each: the matrix pattern's
 nnz, Body construction, one factorization of the step matrix M + h^2 K, one solve with it, and
 a whole Maxwell step (base fixed, gravity, dt = 1 ms, factor kept). Ratios are against the
-standard option of the same mesh.
+standard option of the same mesh. Then the corotational step (lagged rotations) of the same
+body with "standard" and "averaged" (`softmj.core.corotation_volumetric`; "nodal" is refused
+there), alternating in the same rounds, its ratio against the standard corotational step.
 """
 
 from __future__ import annotations
@@ -35,13 +37,18 @@ def meshes(quick: bool) -> dict[str, Mesh]:
     }
 
 
-def make_body(mesh: Mesh, volumetric: str) -> Body:
+#: The options a corotational body takes.
+COROTATIONAL = ("standard", "averaged")
+
+
+def make_body(mesh: Mesh, volumetric: str, kinematics: str = "linear") -> Body:
     material = Maxwell(DOUGH["E"], DOUGH["c"], DOUGH["nu"])
     return Body(
         mesh=mesh,
         material=material,
         density=DOUGH["density"],
         thickness=0.01,
+        kinematics=kinematics,  # type: ignore[arg-type]
         volumetric=volumetric,  # type: ignore[arg-type]
     )
 
@@ -79,18 +86,31 @@ def measure(mesh: Mesh, volumetric: str, quick: bool) -> dict:
     }
 
 
+def measure_corotational(mesh: Mesh, volumetric: str, quick: bool) -> float:
+    """One round's corotational step [us] (lagged rotations) of the option's body."""
+    sim = make_simulation(make_body(mesh, volumetric, "corotational"))
+    return measure_steps(sim, 0.05 if quick else 0.3)["us_per_step"]
+
+
 def run(quick: bool = False) -> dict:
     """Best of alternating rounds per mesh and option, with ratios to the standard option."""
     rounds = 1 if quick else 3
-    out = {}
+    out, corotational = {}, {}
     for name, mesh in meshes(quick).items():
         best: dict[str, dict] = {}
+        steps = {option: np.inf for option in COROTATIONAL}
         for _ in range(rounds):
             for option in VOLUMETRIC:
                 figures = measure(mesh, option, quick)
                 kept = best.setdefault(option, figures)
                 for key, value in figures.items():
                     kept[key] = min(kept[key], value)
+            for option in COROTATIONAL:
+                steps[option] = min(steps[option], measure_corotational(mesh, option, quick))
+        corotational[name] = {
+            option: {"step_us": us, "step_us_x": us / steps["standard"]}
+            for option, us in steps.items()
+        }
         standard = best["standard"]
         out[name] = {
             option: {
@@ -102,7 +122,7 @@ def run(quick: bool = False) -> dict:
             }
             for option, figures in best.items()
         }
-    return {"dt": DT, "cases": out}
+    return {"dt": DT, "cases": out, "corotational": corotational}
 
 
 def report(result: dict) -> str:
@@ -119,4 +139,13 @@ def report(result: dict) -> str:
                 f"{f['solve_ms']:.2f} ({f['solve_ms_x']:.1f}x) | "
                 f"{f['step_us']:.0f} ({f['step_us_x']:.1f}x) |"
             )
+    lines += [
+        "",
+        "corotational step, lagged (x = ratio to the standard corotational step, same mesh)",
+        "| mesh | option | step us |",
+        "|---|---|---:|",
+    ]
+    for name, options in result["corotational"].items():
+        for option, f in options.items():
+            lines.append(f"| {name} | {option} | {f['step_us']:.0f} ({f['step_us_x']:.1f}x) |")
     return "\n".join(lines)

@@ -314,7 +314,8 @@ def element_pass_numpy(
     matrix_pairs: np.ndarray,
     assemble: bool,
 ) -> tuple[np.ndarray, ...]:
-    """`element_pass` in numpy (its twin; the rotations from the SVD, no guess)."""
+    """`element_pass` in numpy (its twin; the rotations from the SVD, no guess), for a
+    "standard" body (an "averaged" one's is `corotation_volumetric.averaged_pass`)."""
     R, _ = body.corotation.rotations(u_theta)
     R_end = R if u_end is None else body.corotation.rotations(u_end)[0]
     turned_B = turned_strain_matrices(body, R)
