@@ -16,6 +16,7 @@ import pytest
 from softmj.bench import volumetric as bench_volumetric
 from softmj.core import meshgen
 from softmj.core.body import Body
+from softmj.core.corotation_volumetric import lambda_matrix_data
 from softmj.core.energy import EnergyAccount, stored_energies
 from softmj.core.integrators.corotational import element_pass
 from softmj.core.integrators.implicit import Implicit
@@ -370,3 +371,33 @@ def test_the_volumetric_bench_times_both_corotational_options():
     mesh = meshgen.rectangle(0.1, 0.1, 5, 5, diagonal="other")
     for option in bench_volumetric.COROTATIONAL:
         assert 0.0 < bench_volumetric.measure_corotational(mesh, option, quick=True) < np.inf
+
+
+@pytest.mark.parametrize("regions", ["one", "two"])
+def test_the_lambda_matrix_is_the_turned_collection_built_node_by_node(regions):
+    """lam G'^T diag(1 / V_n) G' at large random rotations, against G' built here as a dense
+    loop over the (region, node) rows and their elements, V_e / (d + 1) R_e grad N_a at DOF
+    (a, :) (not through `TraceAverage`)."""
+    mesh = PATCH_MESHES["triangles"]()
+    if regions == "two":
+        mesh = two_regions(mesh)
+    body = averaged(mesh, 0.49, material={r: Elastic(E_MODULUS, 0.49) for r in (0, 1)})
+    u = np.random.default_rng(9).uniform(-0.05, 0.05, mesh.n_dofs)
+    R = body.corotation.rotations(u)[0]
+    lam = np.where(mesh.regions == 0, 3.0, 5.0)
+    gradients = body.corotation.gradients
+    expected = np.zeros((mesh.n_dofs, mesh.n_dofs))
+    for region in np.unique(mesh.regions):
+        for node in range(mesh.n_nodes):
+            at = np.flatnonzero((mesh.cells == node).any(axis=1) & (mesh.regions == region))
+            if not at.size:
+                continue
+            row = np.zeros(mesh.n_dofs)
+            for cell in at:
+                for a, corner in enumerate(mesh.cells[cell]):
+                    row[2 * corner : 2 * corner + 2] += (
+                        body.volumes[cell] / 3 * R[cell] @ (gradients[cell, a])
+                    )
+            expected += lam[at[0]] / (body.volumes[at].sum() / 3) * np.outer(row, row)
+    actual = body.matrix(lambda_matrix_data(body, R, lam)).toarray()
+    np.testing.assert_allclose(actual, expected, atol=1e-12 * np.abs(expected).max())

@@ -293,11 +293,13 @@ def test_the_dashpot_of_a_stretched_body_feels_no_rigid_spin():
 # 4. A relaxed Maxwell body turned rigidly --------------------------------------------------
 
 
-def test_a_relaxed_maxwell_body_turned_rigidly_keeps_no_stress_and_its_shape():
+@pytest.mark.parametrize("volumetric", ["standard", "averaged"])
+def test_a_relaxed_maxwell_body_turned_rigidly_keeps_no_stress_and_its_shape(volumetric):
     """A Maxwell block stretched 20 % and held for 7 relaxation times has almost no stress
     and a new rest shape; turning that shape rigidly by 90 degrees (every node prescribed,
     x = Q(t)(x0 - c) + c) strains no element, so the stress stays the relaxed one and the
-    released block keeps its turned shape."""
+    released block keeps its turned shape (also with the lambda channel's memory averaged at
+    the nodes, `softmj.core.corotation_volumetric`)."""
     tau = 0.05
     mesh = meshgen.rectangle(0.2, 0.1, 9, 5, diagonal="alternating")
     body = Body(
@@ -306,6 +308,7 @@ def test_a_relaxed_maxwell_body_turned_rigidly_keeps_no_stress_and_its_shape():
         density=DENSITY,
         thickness=0.01,
         kinematics="corotational",
+        volumetric=volumetric,
     )
     sim = Simulation(body, dt=2e-3)
     X = mesh.points
