@@ -273,9 +273,8 @@ def element_pass(
     data. `guess` (n_cells, d, d), rotations near those at u_start (the last pass's end
     rotations), lets each be found in a few cheap steps (None: from scratch); the results
     are the same to round-off (an "averaged" body: `corotation_volumetric.averaged_pass`).
-    Returns the rotations at the theta point and the end, the
-    forces, the data and the co-rotated strains at the theta point, the end and the start
-    (n_cells, n_strain)."""
+    Returns the rotations at the theta point and the end, the forces, the data and the
+    co-rotated strains at the theta point, the end and the start (n_cells, n_strain)."""
     corotation = body.corotation
     if guess is None:
         guess = np.empty((0, body.dim, body.dim))
