@@ -361,9 +361,8 @@ def test_nodal_with_corotational_kinematics_is_refused_with_the_reason():
 
 def test_newton_rotations_are_refused_for_an_averaged_body():
     body = averaged(meshgen.rectangle(0.1, 0.1, 3, 3), 0.45, name="dough", thickness=0.01)
-    sim = Simulation(body, dt=1e-3, integrator=Implicit(rotations="newton"))
     with pytest.raises(SolverError, match=r"body 'dough': rotations = 'newton' .*'averaged'"):
-        sim.step()
+        Simulation(body, dt=1e-3, integrator=Implicit(rotations="newton"))
 
 
 def test_the_volumetric_bench_times_both_corotational_options():

@@ -23,7 +23,8 @@ the linear averaged path's nodal zeta holds (its lambda channel sees G zeta / V_
 take the averaged trace of the co-rotated strain's rate alike.
 
 Rotations come from the step's element pass (lagged or settled; `Implicit(rotations="newton")`
-is refused for these bodies: its consistent tangent has no averaged lambda part).
+is refused for these bodies by `Simulation`: its consistent tangent has no averaged lambda
+part).
 """
 
 from __future__ import annotations

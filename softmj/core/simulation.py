@@ -120,6 +120,13 @@ class Simulation:
                 f"body {body.name!r}: corotational kinematics needs an implicit integrator "
                 f"('implicit' or 'trapezoid'), not {self.integrator.name!r}"
             )
+        if body.kinematics == "corotational" and body.volumetric != "standard":
+            if self.integrator.rotations == "newton":
+                raise SolverError(
+                    f"body {body.name!r}: rotations = 'newton' has no tangent for volumetric = "
+                    f"{body.volumetric!r} (`softmj.core.corotation_volumetric`); use 'lagged' "
+                    "or 'settled'"
+                )
         if energy and not isinstance(self.integrator, Implicit):
             raise SolverError(
                 f"the energy account is exact for the implicit integrators only, not "

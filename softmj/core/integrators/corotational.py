@@ -501,12 +501,6 @@ def corotational_step(
     by the difference until they agree to MATCH_RTOL (a fixed point: the forces are then
     those of the step's own response)."""
     body = problem.body
-    if rotations == "newton" and body.volumetric != "standard":
-        raise SolverError(
-            f"body {body.name!r}: rotations = 'newton' has no tangent for volumetric = "
-            f"{body.volumetric!r} (`softmj.core.corotation_volumetric`); use 'lagged' or "
-            "'settled'"
-        )
     modes = ModeCoefficients.of(body.mode_taus, dt, theta)
     sweeps = _Sweeps(theta, system, problem, state, dt, modes, rotations)
     target, errors = prescribed_velocities(problem, state, active, dt)
