@@ -14,7 +14,8 @@ energy    the always-on energy check's cost per step against the step and agains
 study     a 16-variant study on local Ray against the same variants one by one in this
           process: parallel efficiency, per-task overhead (softmj.bench.study)
 volumetric  nnz, factor, solve and step time of each `volumetric` option against the
-          standard element (softmj.bench.volumetric)
+          standard element, and the corotational step with "averaged" against the standard
+          corotational one (softmj.bench.volumetric)
 """
 
 from __future__ import annotations
