@@ -211,6 +211,21 @@ def test_a_body_with_memory_or_dashpots_is_refused_by_name(material):
     assert repr(body.name) in str(caught.value) and "rotations='newton'" in str(caught.value)
 
 
+def test_an_averaged_volumetric_body_is_refused():
+    mesh = meshgen.rectangle(0.1, 0.1, 3, 3, origin=(-0.05, -0.05))
+    body = Body(
+        mesh=mesh,
+        material=Elastic(E_MODULUS, 0.49),
+        density=DENSITY,
+        kinematics="corotational",
+        volumetric="averaged",
+    )
+    sim = spinning(body, 1e-3, "energy-momentum")
+    with pytest.raises(SolverError, match="volumetric = 'averaged'") as caught:
+        sim.step()
+    assert repr(body.name) in str(caught.value)
+
+
 def test_a_quasi_static_body_is_refused():
     body = body_of(2)
     sim = Simulation(

@@ -56,6 +56,7 @@ from softmj.core import corotation_compiled, outputs
 from softmj.core.body import Body, Term
 from softmj.core.constraints import ActiveSet
 from softmj.core.corotation import polar_rotations
+from softmj.core.corotation_volumetric import averaged_pass
 from softmj.core.energy import StepEnergy, work_terms
 from softmj.core.fem import lame_operators
 from softmj.core.integrators.context import RESPONSE_SERIALS, ContactCallback, StepContext
@@ -64,7 +65,7 @@ from softmj.core.integrators.corotational_newton import newton_settle
 from softmj.core.integrators.responses import Responses
 from softmj.core.integrators.theta_rule import ModeCoefficients, prescribed_velocities
 from softmj.core.linsolve import Factorization
-from softmj.core.outputs import corotated_strain, lame_products, stress_form
+from softmj.core.outputs import channel_stress, corotated_strain, lame_products, stress_form
 from softmj.core.problem import Problem, State
 from softmj.errors import SolverError
 
@@ -83,8 +84,9 @@ SETTLED_SIZES = 1e-10
 #: Sweeps (rotations from the last solve, solve again) after which a step fails.
 MAX_SWEEPS = 50
 #: Contact forces match the step's response when the velocities the contact solve predicted
-#: at the loaded nodes are those the sweeps settle on, to this fraction of the largest (or to
-#: the sweeps' floor of SETTLED_SIZES body sizes over the step, for a body at rest).
+#: are those the sweeps settle on at every DOF (an unloaded candidate contact too: one the
+#: settled step pushes into its obstacle without a force), to this fraction of the largest
+#: (or to the sweeps' floor of SETTLED_SIZES body sizes over the step, for a body at rest).
 MATCH_RTOL = 1e-8
 #: Contact solves per step after which the match fails.
 MAX_MATCHES = 30
@@ -275,12 +277,15 @@ def element_pass(
     `assemble`, the element matrices of the pairs matrix_pairs (n_cells, 2) summed into CSR
     data. `guess` (n_cells, d, d), rotations near those at u_start (the last pass's end
     rotations), lets each be found in a few cheap steps (None: from scratch); the results
-    are the same to round-off. Returns the rotations at the theta point and the end, the
-    forces, the data and the co-rotated strains at the theta point, the end and the start
-    (n_cells, n_strain)."""
+    are the same to round-off (an "averaged" body: `corotation_volumetric.averaged_pass`).
+    Returns the rotations at the theta point and the end, the forces, the data and the
+    co-rotated strains at the theta point, the end and the start (n_cells, n_strain)."""
     corotation = body.corotation
     if guess is None:
         guess = np.empty((0, body.dim, body.dim))
+    if body.volumetric == "averaged":  # its lambda channel from nodally averaged traces
+        args = (u_start, u_theta, u_end, h, rate_pairs, mode_stress, matrix_pairs, assemble)
+        return averaged_pass(body, *args, guess)
     return corotation_compiled.turned_system(
         corotation.rest,
         corotation.dofs,
@@ -313,7 +318,8 @@ def element_pass_numpy(
     matrix_pairs: np.ndarray,
     assemble: bool,
 ) -> tuple[np.ndarray, ...]:
-    """`element_pass` in numpy (its twin; the rotations from the SVD, no guess)."""
+    """`element_pass` in numpy (its twin; the rotations from the SVD, no guess), for a
+    "standard" body (an "averaged" one's is `corotation_volumetric.averaged_pass`)."""
     R, _ = body.corotation.rotations(u_theta)
     R_end = R if u_end is None else body.corotation.rotations(u_end)[0]
     turned_B = turned_strain_matrices(body, R)
@@ -374,7 +380,7 @@ class _Sweeps:
         self.mode_stress = np.zeros((body.mesh.n_cells, body.n_strain))
         self.rate_pairs = constants.dashpot.copy()
         for m in range(body.n_modes):
-            memory = lame_products(constants.modes[m], state.zeta[m], dim)
+            memory = channel_stress(body, constants.modes[m], state.zeta[m])
             self.held_before += 0.5 * stress_form(body, state.zeta[m], memory)
             self.mode_stress += modes.theta_zeta[m] * memory
             self.rate_pairs += modes.theta_w[m] * constants.modes[m]
@@ -466,7 +472,7 @@ class _Sweeps:
         """Kinetic + stored energy [J] at t0: the springs' on the start's co-rotated strains
         (taken by the first sweep's element pass) and the memory's and momentum's products."""
         start = self.strain_start
-        springs = lame_products(self.body.element_constants.spring, start, self.body.dim)
+        springs = channel_stress(self.body, self.body.element_constants.spring, start)
         return self.held_before + 0.5 * stress_form(self.body, start, springs)
 
     def strains(self, R: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -498,10 +504,11 @@ def corotational_step(
 
     With `contact`, the contact solve sees the responses of the kept factor turned to the
     body's mean rotation (`TurnedResponses`), an approximation of the step's own: after the
-    sweeps settle w under its forces, the velocities it predicted at the loaded DOFs are
-    compared with the settled ones, and the solve is repeated with its free velocity shifted
-    by the difference until they agree to MATCH_RTOL (a fixed point: the forces are then
-    those of the step's own response)."""
+    sweeps settle w under its forces, the velocities it predicted are compared with the
+    settled ones at every DOF (the callback's contacts are not known here, and a contact
+    that carries no force must not penetrate either), and the solve is repeated with its
+    free velocity shifted by the difference until they agree to MATCH_RTOL (a fixed point:
+    the forces are then those of the step's own response)."""
     body = problem.body
     modes = ModeCoefficients.of(body.mode_taus, dt, theta)
     sweeps = _Sweeps(theta, system, problem, state, dt, modes, rotations)
@@ -568,14 +575,11 @@ def _match_contacts(
         predicted = seen + responses.apply(force)
         w[:] = predicted
         R, residual = sweeps.settle(w, force)
-        loaded = responses.node_dofs(np.flatnonzero(force))
-        if not loaded.size:
+        mismatch = w - predicted
+        scale = float(np.abs(w).max(initial=0.0))
+        if np.abs(mismatch).max(initial=0.0) <= MATCH_RTOL * scale + sweeps.velocity_floor:
             return force, R, residual
-        mismatch = w[loaded] - predicted[loaded]
-        scale = float(np.abs(w[loaded]).max(initial=0.0))
-        if np.abs(mismatch).max() <= MATCH_RTOL * scale + sweeps.velocity_floor:
-            return force, R, residual
-        shift[loaded] += mismatch
+        shift += mismatch
         if solves == REFACTOR_MATCHES:  # the kept responses are too far off: the step's own
             system._refactor(sweeps.S, sweeps.turn)  # this module's own class
             responses = TurnedResponses(system.responses(), system.turn_since(sweeps.turn), d)

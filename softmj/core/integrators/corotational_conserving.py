@@ -25,7 +25,8 @@ serve the step's outputs) plus the discrete gradient and its tangent in one comp
 (`softmj.core.discrete_gradient_compiled`, twin of `softmj.core.discrete_gradient`).
 
 Refused (SolverError naming the body): dashpots and Maxwell modes (this step conserves, it has
-no dissipative rule for them; use "newton"), a body without inertia (no energy to keep), and
+no dissipative rule for them; use "newton"), volumetric = "averaged" (its lambda channel is
+not a sum of element energies of C), a body without inertia (no energy to keep), and
 elements inverted or flat at a step's start (psi(C) does not see the inversion the rotations
 push back, `softmj.core.corotation`).
 """
@@ -93,6 +94,11 @@ class DiscreteGradientStep:
             raise SolverError(
                 f"{what} keeps the energy of elastic bodies; this one has dashpots or Maxwell "
                 f"modes ({', '.join(kinds)}), which it has no rule for: use rotations='newton'"
+            )
+        if body.volumetric != "standard":
+            raise SolverError(
+                f"{what}: its energy is per element, and volumetric = {body.volumetric!r} "
+                "couples the elements' lambda channel: use rotations='lagged' or 'settled'"
             )
         if not problem.inertia:
             raise SolverError(f"{what} needs inertia (a quasi-static body has no energy to keep)")
