@@ -9,7 +9,13 @@ import pytest
 from softmj.core.body import Body
 from softmj.core.corotation import polar_rotations
 from softmj.core.corotation_compiled import polar_rotation, rotation_near
-from softmj.core.integrators.corotational import element_pass, element_pass_numpy
+from softmj.core.integrators.corotational import (
+    TurnedMatrix,
+    corotated_rate,
+    corotated_rate_numpy,
+    element_pass,
+    element_pass_numpy,
+)
 from softmj.core.meshgen import box, rectangle
 from softmj.core.rheology import Material, MaxwellBranch, Spring, lame
 
@@ -26,26 +32,23 @@ def _body(dim: int) -> Body:
 @pytest.mark.parametrize("amplitude", [1e-4, 3e-3, 2e-2])
 @pytest.mark.parametrize("with_end", [False, True])
 def test_element_pass_matches_numpy(dim: int, amplitude: float, with_end: bool) -> None:
-    """Rotations, strains, forces and matrix data to round-off; the largest amplitude
-    inverts some elements (checked), so the SVD branch is covered too."""
+    """Rotations, strains and forces to round-off; the largest amplitude inverts some
+    elements (checked), so the SVD branch is covered too."""
     body = _body(dim)
     rng = np.random.default_rng(dim)
-    angle = 0.7
-    c, s = np.cos(angle), np.sin(angle)
-    turn = np.array([[c, -s], [s, c]]) if dim == 2 else np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    turn = _plane_turn(dim, 0.7)
     points = body.mesh.points
     u = ((points @ turn.T - points) + amplitude * rng.standard_normal(points.shape)).ravel()
     u_start = u - 1e-3 * rng.standard_normal(body.n_dofs)
     cells, n_strain = body.mesh.n_cells, body.n_strain
     rate_pairs = rng.uniform(1.0, 2.0, (cells, 2))
     mode_stress = rng.standard_normal((cells, n_strain))
-    matrix_pairs = rng.uniform(1.0, 2.0, (cells, 2))
     u_end = u + 1e-3 * rng.standard_normal(body.n_dofs) if with_end else None
-    args = (body, u_start, u, u_end, 1e-3, rate_pairs, mode_stress, matrix_pairs, True)
+    args = (body, u_start, u, u_end, 1e-3, rate_pairs, mode_stress)
     # the start's rotations looked for from a guess near them (in a run: the last pass's)
     guess = polar_rotations(body.corotation.deformation_gradients(u_start) + 0.05 * turn)
-    R, R_end, force, data, strain, end, start = element_pass(*args, guess=guess)
-    R0, R_end0, force0, data0, strain0, end0, start0 = element_pass_numpy(*args)
+    R, R_end, force, strain, end, start = element_pass(*args, guess=guess)
+    R0, R_end0, force0, strain0, end0, start0 = element_pass_numpy(*args)
     np.testing.assert_allclose(R_end, R_end0, atol=1e-12)
     np.testing.assert_allclose(end, end0, atol=1e-12)
     if amplitude == 2e-2:  # some elements inverted: the SVD branch
@@ -54,7 +57,32 @@ def test_element_pass_matches_numpy(dim: int, amplitude: float, with_end: bool) 
     np.testing.assert_allclose(strain, strain0, atol=1e-12)
     np.testing.assert_allclose(start, start0, atol=1e-12)
     np.testing.assert_allclose(force, force0, rtol=0, atol=1e-10 * np.abs(force0).max())
-    np.testing.assert_allclose(data, data0, rtol=0, atol=1e-12 * np.abs(data0).max())
+
+
+def _plane_turn(dim: int, angle: float) -> np.ndarray:
+    """The rotation by angle [rad] in the x-y plane (about z in 3D)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]]) if dim == 2 else np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("inertia", [False, True])
+def test_turned_products_match_numpy(dim: int, inertia: bool) -> None:
+    """The step matrix applied element by element (compiled) against the assembled numpy
+    element matrices (`element_operator`) times the same vector, and the compiled co-rotated
+    strain rates against their numpy twin, at rotations of a turned, strained mesh."""
+    body = _body(dim)
+    rng = np.random.default_rng(10 + dim)
+    points = body.mesh.points
+    u = (points @ _plane_turn(dim, 0.7).T - points) + 3e-3 * rng.standard_normal(points.shape)
+    R, _ = body.corotation.rotations(u.ravel())
+    pairs = rng.uniform(1.0, 2.0, (body.mesh.n_cells, 2))
+    S = TurnedMatrix(body, R, pairs, body.mass_matrix() if inertia else None)
+    x = rng.standard_normal(body.n_dofs)
+    expected = S.tocsr() @ x
+    np.testing.assert_allclose(S @ x, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    rate, rate0 = corotated_rate(body, R, x), corotated_rate_numpy(body, R, x)
+    np.testing.assert_allclose(rate, rate0, rtol=0, atol=1e-12 * np.abs(rate0).max())
 
 
 def test_polar_rotation_is_the_svd_polar_factor() -> None:

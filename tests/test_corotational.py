@@ -86,7 +86,7 @@ def elastic_force(body: Body, u: np.ndarray) -> np.ndarray:
     cells = body.mesh.n_cells
     no_pairs = np.zeros((cells, 2))
     no_stress = np.zeros((cells, body.n_strain))
-    return element_pass(body, u, u, None, 1.0, no_pairs, no_stress, no_pairs, False)[2]
+    return element_pass(body, u, u, None, 1.0, no_pairs, no_stress)[2]
 
 
 def stored(body: Body, u: np.ndarray) -> float:

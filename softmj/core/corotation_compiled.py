@@ -1,4 +1,5 @@
-"""The per-element pass of a corotational step compiled (numba): rotations, forces, matrix.
+"""The per-element pass of a corotational step compiled (numba): rotations, forces, and
+the turned element matrices applied without being made.
 
 `inverted_count` counts the elements whose deformation gradient has det F <= 0 (inverted or
 flat; `softmj.core.outputs.inverted_elements` is its numpy twin), cheap enough to check after
@@ -7,13 +8,17 @@ softmj.core.integrators.corotational (`element_pass_numpy`) do in numpy for one 
 step: each element's rotation R (the polar factor of F at the theta point's positions), its
 stress there (springs on the co-rotated strain R^T F - I; dashpots and the modes' new memory
 on that strain's mean rate over the step, the strain at the end less that at the start, each
-in its own rotation; plus the modes' given stress), the element forces V R sigma grad N_a,
-and, if asked, V (lam h_a h_b^T + mu ((g_a . g_b) I + h_b h_a^T)), h = R g, the rotated
-element matrix, summed into the CSR data of the body's pattern. It exists because the numpy
-version costs dozens of batched calls per sweep (an SVD of every element, einsums over 12 x 12
-element matrices) where this is one pass of a few hundred flops per element (6-8 ms against
-50-58 ms at 10^3 nodes): tests/test_corotation_kernels.py compares the two on random and
-inverted meshes.
+in its own rotation; plus the modes' given stress) and the element forces V R sigma grad N_a.
+It exists because the numpy version costs dozens of batched calls per sweep (an SVD of every
+element, einsums over 12 x 12 element matrices) where this is one pass of a few hundred flops
+per element: tests/test_corotation_kernels.py compares the two on random and inverted meshes.
+
+`turned_product` applies the step's turned element matrices V (lam h_a h_b^T + mu ((g_a .
+g_b) I + h_b h_a^T)), h = R g, to a vector element by element, and `corotated_rates` gives
+the co-rotated strain rates B R^T x_e: the conjugate gradients' products and the step's
+strains after its solve, with no matrix made (summing 12 x 12 element matrices into CSR data
+every step cost as much as the rest of the pass; their numpy twins are
+`softmj.core.integrators.corotational.element_operator` and `corotated_rate`).
 
 The rotation is the polar factor by Newton's iteration X <- (X + X^-T) / 2 (scaled by
 |det X|^(-1/d) while far from orthogonal), which converges for det F > 0 to the same factor as
@@ -257,12 +262,8 @@ def turned_system(
     spring: np.ndarray,
     rate_pairs: np.ndarray,
     mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    entry_slot: np.ndarray,
-    nnz: int,
-    assemble: bool,
     guess: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One sweep's element pass (module docstring).
 
     Args:
@@ -276,24 +277,19 @@ def turned_system(
         dt: the step [s].
         spring, rate_pairs: (c, 2) the [lam, mu] of the springs and of the strain rate;
         mode_stress: (c, n_strain) the modes' stress from their memory at the step start.
-        matrix_pairs: (c, 2) the [lam, mu] of the element matrices; assemble: whether to
-            make them (else the data returned is empty).
-        entry_slot: (c nd nd,) each element entry's index in the CSR data (nnz,).
         guess: (c, d, d) rotations near those at u_start (the last pass's), or (0, d, d):
             none. The start's rotations are found from it, the theta point's from the
             start's and the end's from the theta point's (`rotation_near`).
 
     Returns:
         R (c, d, d) at the theta point and at the end; the element forces sum_e V B'^T sigma
-        (n,); the matrix data (nnz,); the co-rotated strains at the theta point, the end and
-        the start (c, n_strain) each.
+        (n,); the co-rotated strains at the theta point, the end and the start (c, n_strain)
+        each.
     """
     n_cells, n_corners, d = gradients.shape
-    nd = n_corners * d
     n_strain = mode_stress.shape[1]
     rotations = np.empty((n_cells, d, d))
     force = np.zeros(u_theta.size)
-    data = np.zeros(nnz if assemble else 0)
     strains = np.empty((n_cells, n_strain))
     ends = strains if end_is_theta else np.empty((n_cells, n_strain))
     end_rotations = rotations if end_is_theta else np.empty((n_cells, d, d))
@@ -304,7 +300,6 @@ def turned_system(
     rate = np.empty(n_strain)
     voigt = np.empty(n_strain)
     sigma = np.empty((d, d))
-    h = np.empty((n_corners, d))
     local = np.empty(d)
     for e in range(n_cells):
         g = gradients[e]
@@ -338,37 +333,108 @@ def turned_system(
                 voigt[k] += lam * strain_trace + lam_rate * rate_trace
         _tensor(voigt, d, sigma)
         V = volumes[e]
-        for a in range(n_corners):  # forces V R (sigma g_a) and rotated gradients R g_a
+        for a in range(n_corners):  # forces V R (sigma g_a)
             for i in range(d):
                 total = 0.0
                 for j in range(d):
                     total += sigma[i, j] * g[a, j]
                 local[i] = total
             for i in range(d):
-                total = turned = 0.0
+                total = 0.0
                 for k in range(d):
                     total += R[i, k] * local[k]
-                    turned += R[i, k] * g[a, k]
                 force[dofs[e, a * d + i]] += V * total
-                h[a, i] = turned
-        if not assemble:
-            continue
-        lam, mu = V * matrix_pairs[e, 0], V * matrix_pairs[e, 1]
-        base = e * nd * nd
-        for a in range(n_corners):
-            for b in range(a, n_corners):
-                dot = 0.0
-                for k in range(d):
-                    dot += g[a, k] * g[b, k]
+    return rotations, end_rotations, force, strains, ends, starts
+
+
+def _turned_product_kernel(d: int):
+    """`turned_product`'s kernel for dimension d: d fixed at compile time lets the small loops
+    be unrolled (4x faster than d from the arrays' shape, measured at 10^3 nodes)."""
+    n_corners = d + 1
+
+    @numba.njit(cache=True)
+    def kernel(
+        turned_gradients: np.ndarray, dofs: np.ndarray, lam_mu: np.ndarray, x: np.ndarray
+    ) -> np.ndarray:
+        out = np.zeros(x.size)
+        G = np.empty((d, d))
+        for e in range(turned_gradients.shape[0]):
+            h = turned_gradients[e]
+            for i in range(d):
+                for j in range(d):
+                    total = 0.0
+                    for b in range(n_corners):
+                        total += x[dofs[e, b * d + i]] * h[b, j]
+                    G[i, j] = total
+            trace = 0.0
+            for i in range(d):
+                trace += G[i, i]
+            lam, mu = lam_mu[e, 0], lam_mu[e, 1]
+            for a in range(n_corners):
                 for i in range(d):
+                    total = lam * trace * h[a, i]
                     for j in range(d):
-                        value = lam * h[a, i] * h[b, j] + mu * h[b, i] * h[a, j]
-                        if i == j:
-                            value += mu * dot
-                        data[entry_slot[base + (a * d + i) * nd + b * d + j]] += value
-                        if b != a:  # the symmetric entry (b j, a i)
-                            data[entry_slot[base + (b * d + j) * nd + a * d + i]] += value
-    return rotations, end_rotations, force, data, strains, ends, starts
+                        total += mu * (G[i, j] + G[j, i]) * h[a, j]
+                    out[dofs[e, a * d + i]] += total
+        return out
+
+    return kernel
+
+
+def _corotated_rates_kernel(d: int):
+    """`corotated_rates`' kernel for dimension d (fixed at compile time, as above)."""
+    n_corners = d + 1
+    n_strain = 3 if d == 2 else 6
+
+    @numba.njit(cache=True)
+    def kernel(
+        rotations: np.ndarray, gradients: np.ndarray, dofs: np.ndarray, x: np.ndarray
+    ) -> np.ndarray:
+        out = np.empty((gradients.shape[0], n_strain))
+        G = np.empty((d, d))
+        M = np.empty((d, d))
+        for e in range(gradients.shape[0]):
+            g = gradients[e]
+            for i in range(d):
+                for j in range(d):
+                    total = 0.0
+                    for b in range(n_corners):
+                        total += x[dofs[e, b * d + i]] * g[b, j]
+                    G[i, j] = total
+            R = rotations[e]
+            for i in range(d):
+                for j in range(d):
+                    total = 0.0
+                    for k in range(d):
+                        total += R[k, i] * G[k, j]
+                    M[i, j] = total
+            sym_voigt(M, 0.0, out[e])
+        return out
+
+    return kernel
+
+
+_TURNED_PRODUCT = {d: _turned_product_kernel(d) for d in (2, 3)}
+_COROTATED_RATES = {d: _corotated_rates_kernel(d) for d in (2, 3)}
+
+
+def turned_product(
+    turned_gradients: np.ndarray, dofs: np.ndarray, lam_mu: np.ndarray, x: np.ndarray
+) -> np.ndarray:
+    """sum_e K_e x_e (n,) of the turned element matrices K_e = V (lam h_a h_b^T + mu ((g_a .
+    g_b) I + h_b h_a^T)) without making them: with G = sum_b x_b h_b^T (the gradient of x seen
+    through the rotated gradients h = R g), corner a gets (lam tr G I + mu (G + G^T)) h_a.
+    turned_gradients (c, d + 1, d) the h of each element, dofs (c, nd), lam_mu (c, 2) the
+    [lam, mu] of each element times its volume, x (n,)."""
+    return _TURNED_PRODUCT[turned_gradients.shape[2]](turned_gradients, dofs, lam_mu, x)
+
+
+def corotated_rates(
+    rotations: np.ndarray, gradients: np.ndarray, dofs: np.ndarray, x: np.ndarray
+) -> np.ndarray:
+    """B R^T x_e of each element (c, n_strain): the Voigt strain of R^T sum_b x_b g_b^T, the
+    strain rate of corner velocities x (n,) in frames turned by R (c, d, d), held fixed."""
+    return _COROTATED_RATES[gradients.shape[2]](rotations, gradients, dofs, x)
 
 
 @numba.njit(cache=True)

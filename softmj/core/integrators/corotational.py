@@ -115,6 +115,40 @@ def element_forces(body: Body, turned_B: np.ndarray, stress: np.ndarray) -> np.n
     return body.corotation.scatter(per_element)
 
 
+class TurnedMatrix:
+    """A step's S = M + sum_e K_e (the element matrices of the Lamé pairs `pairs` (n_cells, 2)
+    turned by the rotations R (n_cells, d, d), `element_operator`) applied element by element
+    (`corotation_compiled.turned_product`) rather than assembled: the conjugate gradients
+    need only its products. `tocsr` assembles it (in numpy) for a new kept factor.
+    mass: the mass matrix (None: quasi-static)."""
+
+    def __init__(
+        self, body: Body, R: np.ndarray, pairs: np.ndarray, mass: sp.csr_matrix | None
+    ) -> None:
+        self.body, self.R, self.pairs, self.mass = body, R, pairs, mass
+        self.shape = (body.n_dofs, body.n_dofs)
+        self._turned_gradients = np.matmul(body.corotation.gradients, np.swapaxes(R, 1, 2))
+        self._lam_mu = body.volumes[:, None] * pairs
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        y = corotation_compiled.turned_product(
+            self._turned_gradients, self.body.corotation.dofs, self._lam_mu, x
+        )
+        if self.mass is not None:
+            y += self.mass @ x
+        return y
+
+    dot = __matmul__
+
+    def tocsr(self) -> sp.csr_matrix:
+        """S as a CSR matrix on the body's pattern."""
+        body = self.body
+        data = body.pattern.assemble(
+            element_operator(body, turned_strain_matrices(body, self.R), self.pairs)
+        )
+        return body.matrix(data if self.mass is None else data + body.mass_data)
+
+
 @dataclass
 class TurningSystem:
     """The free-DOF block of each step's S solved by preconditioned conjugate gradients on a
@@ -150,7 +184,11 @@ class TurningSystem:
     sweeps: int = 0
 
     def solve(
-        self, S: sp.csr_matrix, rhs: np.ndarray, guess: np.ndarray, turn: np.ndarray | None
+        self,
+        S: sp.csr_matrix | TurnedMatrix,
+        rhs: np.ndarray,
+        guess: np.ndarray,
+        turn: np.ndarray | None,
     ) -> np.ndarray:
         """S_ff^{-1} rhs on the free DOFs of S (n_dofs square), from the guess (the last
         sweep's w on the free DOFs). `turn` is the body's mean rotation now (d, d) when the
@@ -203,8 +241,8 @@ class TurningSystem:
         """The response rows of the kept factor (made with it, `_refactor`)."""
         return self._responses
 
-    def _refactor(self, S: sp.csr_matrix, turn: np.ndarray | None) -> None:
-        free = self.free
+    def _refactor(self, S: sp.csr_matrix | TurnedMatrix, turn: np.ndarray | None) -> None:
+        free, S = self.free, S.tocsr()
         S_free = S if free.size == S.shape[0] else S[free][:, free]
         self.factor = Factorization(S_free, self.what)
         self._responses = Responses(self.factor, free, self.n_dofs, self.hth)
@@ -259,21 +297,17 @@ def element_pass(
     h: float,
     rate_pairs: np.ndarray,
     mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    assemble: bool,
     guess: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """One sweep's work on the elements (`softmj.core.corotation_compiled.turned_system`):
     the rotations at u_theta; the forces sum_e V B'^T sigma of the stress there: springs on
     the co-rotated strain, the Lamé pairs rate_pairs (n_cells, 2) on its mean rate over the
     step (the strains at u_end, None for u_theta, less those at u_start, over h [s], each in
-    its own frame: rigid spin is no rate), plus mode_stress (n_cells, n_strain); if
-    `assemble`, the element matrices of the pairs matrix_pairs (n_cells, 2) summed into CSR
-    data. `guess` (n_cells, d, d), rotations near those at u_start (the last pass's end
-    rotations), lets each be found in a few cheap steps (None: from scratch); the results
-    are the same to round-off. Returns the rotations at the theta point and the end, the
-    forces, the data and the co-rotated strains at the theta point, the end and the start
-    (n_cells, n_strain)."""
+    its own frame: rigid spin is no rate), plus mode_stress (n_cells, n_strain). `guess`
+    (n_cells, d, d), rotations near those at u_start (the last pass's end rotations), lets
+    each be found in a few cheap steps (None: from scratch); the results are the same to
+    round-off. Returns the rotations at the theta point and the end, the forces and the
+    co-rotated strains at the theta point, the end and the start (n_cells, n_strain)."""
     corotation = body.corotation
     if guess is None:
         guess = np.empty((0, body.dim, body.dim))
@@ -290,10 +324,6 @@ def element_pass(
         body.element_constants.spring,
         rate_pairs,
         mode_stress,
-        matrix_pairs,
-        body.pattern.entry_slot,
-        body.pattern.nnz,
-        assemble,
         guess,
     )
 
@@ -306,8 +336,6 @@ def element_pass_numpy(
     h: float,
     rate_pairs: np.ndarray,
     mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    assemble: bool,
 ) -> tuple[np.ndarray, ...]:
     """`element_pass` in numpy (its twin; the rotations from the SVD, no guess)."""
     R, _ = body.corotation.rotations(u_theta)
@@ -319,17 +347,19 @@ def element_pass_numpy(
     stress = lame_products(body.element_constants.spring, strain, body.dim)
     stress += lame_products(rate_pairs, (end - start) / h, body.dim) + mode_stress
     force = element_forces(body, turned_B, stress)
-    data = (
-        body.pattern.assemble(element_operator(body, turned_B, matrix_pairs))
-        if assemble
-        else np.zeros(0)
-    )
-    return R, R_end, force, data, strain, end, start
+    return R, R_end, force, strain, end, start
 
 
 def corotated_rate(body: Body, R: np.ndarray, w: np.ndarray) -> np.ndarray:
     """B' w = B R^T w of each element (n_cells, n_strain): the strain rate of w in frames
-    turned by R, held fixed (the Jacobian's; it includes rigid spin)."""
+    turned by R, held fixed (the Jacobian's; it includes rigid spin). Compiled
+    (`corotation_compiled.corotated_rates`; numpy twin `corotated_rate_numpy`)."""
+    corotation = body.corotation
+    return corotation_compiled.corotated_rates(R, corotation.gradients, corotation.dofs, w)
+
+
+def corotated_rate_numpy(body: Body, R: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """`corotated_rate` in numpy."""
     turned = body.corotation.to_frames(R, body.corotation.gather(w))
     return np.matmul(body.B, turned[:, :, None])[:, :, 0]
 
@@ -376,22 +406,22 @@ class _Sweeps:
         self.whole_nodes = free.size % dim == 0 and bool(
             np.all(free.reshape(-1, dim) % dim == np.arange(dim))
         )
-        self.S: sp.csr_matrix | None = None
+        self.S: TurnedMatrix | None = None
         self.turn: np.ndarray | None = None
         extent = float(np.ptp(body.mesh.points, axis=0).max())
         self.velocity_floor = SETTLED_SIZES * extent / dt  # [m/s], module constants
 
     def evaluate(
-        self, w: np.ndarray, contact_force: np.ndarray | None, assemble: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One element pass at w (`element_pass`): the rotations at its theta point, the
-        residual G(w) = rhs - M w - h theta (f(w) - f_contact) of every row [N s] and, if
-        `assemble`, the element matrices' CSR data. Keeps the pass's strains (`strains`)
-        and, on the step's first pass, the body's mean rotation (`turn`)."""
+        self, w: np.ndarray, contact_force: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One element pass at w (`element_pass`): the rotations at its theta point and the
+        residual G(w) = rhs - M w - h theta (f(w) - f_contact) of every row [N s]. Keeps the
+        pass's strains (`strains`) and, on the step's first pass, the body's mean rotation
+        (`turn`)."""
         body, hth = self.body, self.hth
         u_theta = self.state.u + hth * w
         u_end = None if self.theta == 1.0 else self.state.u + self.dt * w
-        R, self.R_end, force, data, self.strain, self.strain_end, self.strain_start = element_pass(
+        R, self.R_end, force, self.strain, self.strain_end, self.strain_start = element_pass(
             body,
             self.state.u,
             u_theta,
@@ -399,8 +429,6 @@ class _Sweeps:
             self.dt,
             self.rate_pairs,
             self.mode_stress,
-            self.matrix_pairs,
-            assemble,
             self.system.rotations,
         )
         self.system.rotations = self.R_end
@@ -412,7 +440,7 @@ class _Sweeps:
             residual -= self.M @ w
         if self.turn is None and self.whole_nodes:
             self.turn = mean_rotation(body, u_theta)
-        return R, residual, data
+        return R, residual
 
     def settle(
         self, w: np.ndarray, contact_force: np.ndarray | None
@@ -432,9 +460,9 @@ class _Sweeps:
             w[free] += correction
             return self.R, residual - self.S @ _on(free, correction, body.n_dofs)
         for sweep in range(1, MAX_SWEEPS + 1):  # noqa: B007 (kept as the step's count)
-            R, residual, data = self.evaluate(w, contact_force, self.S is None)
+            R, residual = self.evaluate(w, contact_force)
             if self.S is None:  # the first sweep's matrix serves all the step's sweeps
-                self.S = body.matrix(data + body.mass_data if self.M is not None else data)
+                self.S = TurnedMatrix(body, R, self.matrix_pairs, self.M)
                 self.R, self.start, self.start_residual = R, w.copy(), residual.copy()
                 if contact_force is not None:
                     self.start_residual -= hth * contact_force

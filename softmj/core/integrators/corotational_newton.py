@@ -155,7 +155,7 @@ def newton_settle(
     free = system.free
     floor = roundoff_size(sweeps, w)  # its change over the iterations is of no account
     for iteration in range(1, MAX_ITERATIONS + 1):
-        R, residual, _ = sweeps.evaluate(w, contact_force, False)
+        R, residual = sweeps.evaluate(w, contact_force)
         stress = theta_stress(sweeps)
         size = float(np.abs(residual[free]).max(initial=0.0))
         limit = NEWTON_RTOL * balanced_size(sweeps, w, stress, floor)
