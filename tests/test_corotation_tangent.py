@@ -171,7 +171,7 @@ def mid_step(
     modes = ModeCoefficients.of(body.mode_taus, 1e-2, theta)
     sweeps = _Sweeps(theta, system, sim.problem, state, 1e-2, modes, "newton")
     w = rng.standard_normal(body.n_dofs)
-    sweeps.evaluate(w, None, False)
+    sweeps.evaluate(w, None)
     return sweeps, w
 
 
@@ -205,8 +205,8 @@ def test_the_step_tangent_is_the_derivative_of_the_step_residual(theta):
     for c in np.random.default_rng(4).choice(body.n_dofs, 12, replace=False):
         dw = np.zeros(body.n_dofs)
         dw[c] = h
-        plus = sweeps.evaluate(w + dw, None, False)[1]
-        minus = sweeps.evaluate(w - dw, None, False)[1]
+        plus = sweeps.evaluate(w + dw, None)[1]
+        minus = sweeps.evaluate(w - dw, None)[1]
         derivative = -(plus - minus) / (2 * h)
         assert np.abs(T[:, c] - derivative).max() <= 1e-6 * np.abs(T[:, c]).max()
 

@@ -414,7 +414,27 @@ def _corotated_rates_kernel(d: int):
     return kernel
 
 
+def _turned_gradients_kernel(d: int):
+    """`turned_gradients`' kernel for dimension d (fixed at compile time, as above)."""
+    n_corners = d + 1
+
+    @numba.njit(cache=True)
+    def kernel(rotations: np.ndarray, gradients: np.ndarray) -> np.ndarray:
+        out = np.empty(gradients.shape)
+        for e in range(gradients.shape[0]):
+            for a in range(n_corners):
+                for i in range(d):
+                    total = 0.0
+                    for k in range(d):
+                        total += rotations[e, i, k] * gradients[e, a, k]
+                    out[e, a, i] = total
+        return out
+
+    return kernel
+
+
 _TURNED_PRODUCT = {d: _turned_product_kernel(d) for d in (2, 3)}
+_TURNED_GRADIENTS = {d: _turned_gradients_kernel(d) for d in (2, 3)}
 _COROTATED_RATES = {d: _corotated_rates_kernel(d) for d in (2, 3)}
 
 
@@ -427,6 +447,12 @@ def turned_product(
     turned_gradients (c, d + 1, d) the h of each element, dofs (c, nd), lam_mu (c, 2) the
     [lam, mu] of each element times its volume, x (n,)."""
     return _TURNED_PRODUCT[turned_gradients.shape[2]](turned_gradients, dofs, lam_mu, x)
+
+
+def turned_gradients(rotations: np.ndarray, gradients: np.ndarray) -> np.ndarray:
+    """h_a = R g_a of each element (c, d + 1, d): its shape-function gradients turned by its
+    rotation (c, d, d), what `turned_product` takes."""
+    return _TURNED_GRADIENTS[gradients.shape[2]](rotations, gradients)
 
 
 def corotated_rates(

@@ -127,7 +127,7 @@ class TurnedMatrix:
     ) -> None:
         self.body, self.R, self.pairs, self.mass = body, R, pairs, mass
         self.shape = (body.n_dofs, body.n_dofs)
-        self._turned_gradients = np.matmul(body.corotation.gradients, np.swapaxes(R, 1, 2))
+        self._turned_gradients = corotation_compiled.turned_gradients(R, body.corotation.gradients)
         self._lam_mu = body.volumes[:, None] * pairs
 
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
@@ -182,6 +182,12 @@ class TurningSystem:
     factorizations: int = 0
     iterations: int = 0
     sweeps: int = 0
+
+    def __post_init__(self) -> None:
+        # the mass matrix's zero entries (the pattern's off-diagonal components of each 3 x 3
+        # block) dropped: a third of the products' work, the same sums
+        self.mass = self.mass.copy()
+        self.mass.eliminate_zeros()
 
     def solve(
         self,
