@@ -33,7 +33,10 @@ S changes every step, so it is solved by conjugate gradients preconditioned with
 Cholesky factor of an earlier step's S turned by the body's mean rotation since
 (`TurningSystem`; a carried body keeps one factor): a new factor is made when there is none
 for this dt and constraint set, or when the last solve needed more than REFACTOR_ITERATIONS
-iterations, and each solve stops at a residual below RTOL of its right-hand side (a step's
+iterations, and each solve stops at a residual below RTOL of its right-hand side or of the
+step's own, M v_n + h theta f (the loads, gravity and contact forces on the free rows), if
+that is larger: a solve of the correction from a good start is held to the accuracy the
+step's equations are solved to, not to a fraction of the start's small residual (a step's
 first starts from the last step's first correction, `TurningSystem.last_correction`). Contact
 forces see the kept factor's responses turned alike (`TurnedResponses`) and are solved again
 with their free velocity shifted until the velocities they predict are the step's own
@@ -66,7 +69,8 @@ from softmj.errors import SolverError
 
 #: How a step takes the rotations (`Implicit(rotations=...)`, module docstring).
 ROTATIONS = ("lagged", "settled", "newton")
-#: Relative residual |S w - b| / |b| at which a conjugate-gradient solve stops.
+#: Relative residual |S w - b| / max(|b|, the step's |M v_n + h theta f|) at which a
+#: conjugate-gradient solve stops.
 RTOL = 1e-10
 #: A solve that needs more iterations than this makes a new preconditioning factor.
 REFACTOR_ITERATIONS = 12
@@ -195,11 +199,13 @@ class TurningSystem:
         rhs: np.ndarray,
         guess: np.ndarray,
         turn: np.ndarray | None,
+        scale: float = 0.0,
     ) -> np.ndarray:
         """S_ff^{-1} rhs on the free DOFs of S (n_dofs square), from the guess (the last
-        sweep's w on the free DOFs). `turn` is the body's mean rotation now (d, d) when the
-        free DOFs are whole nodes (else None): the kept factor is turned from the mean
-        rotation it was made at to it, so a carried body's factor stays a good one."""
+        sweep's w on the free DOFs), to a residual of RTOL max(|rhs|, scale). `turn` is the
+        body's mean rotation now (d, d) when the free DOFs are whole nodes (else None): the
+        kept factor is turned from the mean rotation it was made at to it, so a carried
+        body's factor stays a good one."""
         free, n = self.free, S.shape[0]
         if free.size == n:
             matvec = S.dot
@@ -212,12 +218,13 @@ class TurningSystem:
 
         if self.factor is None:
             self._refactor(S, turn)
-        solution, iterations = conjugate_gradients(matvec, rhs, guess, self._preconditioner(turn))
+        precondition = self._preconditioner(turn)
+        solution, iterations = conjugate_gradients(matvec, rhs, guess, precondition, scale)
         self.iterations = iterations
         if solution is None:  # the kept factor is too far off: the step's own factor solves it
             self._refactor(S, turn)
             solution, self.iterations = conjugate_gradients(
-                matvec, rhs, guess, self._preconditioner(turn)
+                matvec, rhs, guess, self._preconditioner(turn), scale
             )
             if solution is None:
                 raise SolverError(f"{self.what}: conjugate gradients did not converge")
@@ -271,12 +278,14 @@ def conjugate_gradients(
     b: np.ndarray,
     x: np.ndarray,
     precondition: Callable[[np.ndarray], np.ndarray],
+    scale: float = 0.0,
 ) -> tuple[np.ndarray | None, int]:
-    """x with |A x - b| <= RTOL |b| by preconditioned conjugate gradients from x (A SPD, given
-    by its product), and the iterations taken; None if MAX_ITERATIONS did not reach it."""
+    """x with |A x - b| <= RTOL max(|b|, scale) by preconditioned conjugate gradients from x
+    (A SPD, given by its product), and the iterations taken; None if MAX_ITERATIONS did not
+    reach it."""
     x = np.array(x, dtype=float)
     r = b - matvec(x)
-    limit = RTOL * np.linalg.norm(b)
+    limit = RTOL * max(float(np.linalg.norm(b)), scale)
     if np.linalg.norm(r) <= limit:
         return x, 0
     z = precondition(r)
@@ -458,11 +467,13 @@ class _Sweeps:
         if self.newton:
             return newton_settle(self, w, contact_force)
         body, system, hth, free = self.body, self.system, self.hth, self.system.free
+        loads = self.rhs if contact_force is None else self.rhs + hth * contact_force
+        scale = float(np.linalg.norm(loads[free]))  # the step's right-hand side, for RTOL
         if self.lagged and self.S is not None:  # the step is linear in w: no element pass
             residual = self.start_residual - self.S @ (w - self.start)
             if contact_force is not None:
                 residual += hth * contact_force
-            correction = system.solve(self.S, residual[free], np.zeros(free.size), self.turn)
+            correction = system.solve(self.S, residual[free], np.zeros(free.size), self.turn, scale)
             w[free] += correction
             return self.R, residual - self.S @ _on(free, correction, body.n_dofs)
         for sweep in range(1, MAX_SWEEPS + 1):  # noqa: B007 (kept as the step's count)
@@ -474,7 +485,7 @@ class _Sweeps:
                     self.start_residual -= hth * contact_force
             first = sweep == 1 and system.last_correction is not None
             guess = system.last_correction if first else np.zeros(free.size)
-            correction = system.solve(self.S, residual[free], guess, self.turn)
+            correction = system.solve(self.S, residual[free], guess, self.turn, scale)
             if sweep == 1:
                 system.last_correction = correction
             w[free] += correction
