@@ -20,6 +20,11 @@ strains after its solve, with no matrix made (summing 12 x 12 element matrices i
 every step cost as much as the rest of the pass; their numpy twins are
 `softmj.core.integrators.corotational.element_operator` and `corotated_rate`).
 
+These three kernels and `turned_system` are made per dimension (`_turned_system_kernel`
+etc.), d fixed at compile time so that numba unrolls their 3 x 3 and 4 x 3 loops: the element
+pass then costs about 0.6x what it did with d read from the arrays' shapes, the product about
+0.3x (10^3 nodes, same process).
+
 The rotation is the polar factor by Newton's iteration X <- (X + X^-T) / 2 (scaled by
 |det X|^(-1/d) while far from orthogonal), which converges for det F > 0 to the same factor as
 the SVD; a flat or inverted element (det F <= NEWTON_DET_FLOOR) takes the SVD with its
@@ -181,16 +186,20 @@ def rotation_near(F: np.ndarray, guess: np.ndarray, R: np.ndarray) -> None:
 @numba.njit(cache=True, inline="always")
 def _orthogonalize(R: np.ndarray) -> None:
     """One Newton-Schulz step R <- R (3 I - R^T R) / 2 in place: R is carried from step to
-    step, and this keeps its rounding from adding up."""
-    N = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            N[i, j] = -0.5 * (R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j])
-        N[i, i] += 1.5
+    step, and this keeps its rounding from adding up. (N = (3 I - R^T R) / 2 in scalars: an
+    array for it, allocated per element, cost as much as the rest of `rotation_near`.)"""
+    c0, c1, c2 = R[:, 0], R[:, 1], R[:, 2]
+    n00 = 1.5 - 0.5 * (c0[0] * c0[0] + c0[1] * c0[1] + c0[2] * c0[2])
+    n11 = 1.5 - 0.5 * (c1[0] * c1[0] + c1[1] * c1[1] + c1[2] * c1[2])
+    n22 = 1.5 - 0.5 * (c2[0] * c2[0] + c2[1] * c2[1] + c2[2] * c2[2])
+    n01 = -0.5 * (c0[0] * c1[0] + c0[1] * c1[1] + c0[2] * c1[2])
+    n02 = -0.5 * (c0[0] * c2[0] + c0[1] * c2[1] + c0[2] * c2[2])
+    n12 = -0.5 * (c1[0] * c2[0] + c1[1] * c2[1] + c1[2] * c2[2])
     for i in range(3):
         r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
-        for j in range(3):
-            R[i, j] = r0 * N[0, j] + r1 * N[1, j] + r2 * N[2, j]
+        R[i, 0] = r0 * n00 + r1 * n01 + r2 * n02
+        R[i, 1] = r0 * n01 + r1 * n11 + r2 * n12
+        R[i, 2] = r0 * n02 + r1 * n12 + r2 * n22
 
 
 @numba.njit(cache=True, inline="always")
@@ -224,8 +233,10 @@ def _tensor(voigt: np.ndarray, d: int, out: np.ndarray) -> None:
 def _gradient(
     rest: np.ndarray, field: np.ndarray, dofs: np.ndarray, g: np.ndarray, e: int, out: np.ndarray
 ) -> None:
-    """sum_a (rest_a + field_a) g_a^T of element e into out: its deformation gradient."""
-    n_corners, d = g.shape
+    """sum_a (rest_a + field_a) g_a^T of element e into out: its deformation gradient (the
+    sizes from out's shape, fixed when out is a kernel's own (d, d) scratch)."""
+    d = out.shape[0]
+    n_corners = d + 1
     for i in range(d):
         for j in range(d):
             total = 0.0
@@ -248,7 +259,92 @@ def _corotated(R: np.ndarray, F: np.ndarray, M: np.ndarray, out: np.ndarray) -> 
     sym_voigt(M, 1.0, out)
 
 
-@numba.njit(cache=True)
+def _turned_system_kernel(d: int):
+    """`turned_system`'s kernel for dimension d (fixed at compile time, as `turned_product`'s)."""
+    n_corners = d + 1
+    n_strain = 3 if d == 2 else 6
+
+    @numba.njit(cache=True)
+    def kernel(
+        rest: np.ndarray,
+        dofs: np.ndarray,
+        gradients: np.ndarray,
+        volumes: np.ndarray,
+        u_start: np.ndarray,
+        u_theta: np.ndarray,
+        u_end: np.ndarray,
+        end_is_theta: bool,
+        dt: float,
+        spring: np.ndarray,
+        rate_pairs: np.ndarray,
+        mode_stress: np.ndarray,
+        guess: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        n_cells = gradients.shape[0]
+        rotations = np.empty((n_cells, d, d))
+        force = np.zeros(u_theta.size)
+        strains = np.empty((n_cells, n_strain))
+        ends = strains if end_is_theta else np.empty((n_cells, n_strain))
+        end_rotations = rotations if end_is_theta else np.empty((n_cells, d, d))
+        starts = np.empty((n_cells, n_strain))
+        F = np.empty((d, d))
+        M = np.empty((d, d))
+        R0 = np.empty((d, d))
+        rate = np.empty(n_strain)
+        voigt = np.empty(n_strain)
+        sigma = np.empty((d, d))
+        local = np.empty(d)
+        for e in range(n_cells):
+            g = gradients[e]
+            _gradient(rest, u_start, dofs, g, e, F)
+            if guess.shape[0]:
+                rotation_near(F, guess[e], R0)
+            else:
+                polar_rotation(F, R0)
+            _corotated(R0, F, M, starts[e])
+            _gradient(rest, u_theta, dofs, g, e, F)
+            R = rotations[e]
+            rotation_near(F, R0, R)
+            strain = strains[e]
+            _corotated(R, F, M, strain)
+            if not end_is_theta:
+                _gradient(rest, u_end, dofs, g, e, F)
+                rotation_near(F, R, end_rotations[e])
+                _corotated(end_rotations[e], F, M, ends[e])
+            for k in range(n_strain):
+                rate[k] = (ends[e, k] - starts[e, k]) / dt
+            strain_trace = rate_trace = 0.0
+            for i in range(d):
+                strain_trace += strain[i]
+                rate_trace += rate[i]
+            lam, mu = spring[e, 0], spring[e, 1]
+            lam_rate, mu_rate = rate_pairs[e, 0], rate_pairs[e, 1]
+            for k in range(n_strain):
+                weight = 2.0 if k < d else 1.0  # I_mu
+                voigt[k] = mode_stress[e, k] + weight * (mu * strain[k] + mu_rate * rate[k])
+                if k < d:
+                    voigt[k] += lam * strain_trace + lam_rate * rate_trace
+            _tensor(voigt, d, sigma)
+            V = volumes[e]
+            for a in range(n_corners):  # forces V R (sigma g_a)
+                for i in range(d):
+                    total = 0.0
+                    for j in range(d):
+                        total += sigma[i, j] * g[a, j]
+                    local[i] = total
+                for i in range(d):
+                    total = 0.0
+                    for k in range(d):
+                        total += R[i, k] * local[k]
+                    force[dofs[e, a * d + i]] += V * total
+        return rotations, end_rotations, force, strains, ends, starts
+
+    return kernel
+
+
+_TURNED_SYSTEM = {d: _turned_system_kernel(d) for d in (2, 3)}
+
+
 def turned_system(
     rest: np.ndarray,
     dofs: np.ndarray,
@@ -286,65 +382,21 @@ def turned_system(
         (n,); the co-rotated strains at the theta point, the end and the start (c, n_strain)
         each.
     """
-    n_cells, n_corners, d = gradients.shape
-    n_strain = mode_stress.shape[1]
-    rotations = np.empty((n_cells, d, d))
-    force = np.zeros(u_theta.size)
-    strains = np.empty((n_cells, n_strain))
-    ends = strains if end_is_theta else np.empty((n_cells, n_strain))
-    end_rotations = rotations if end_is_theta else np.empty((n_cells, d, d))
-    starts = np.empty((n_cells, n_strain))
-    F = np.empty((d, d))
-    M = np.empty((d, d))
-    R0 = np.empty((d, d))
-    rate = np.empty(n_strain)
-    voigt = np.empty(n_strain)
-    sigma = np.empty((d, d))
-    local = np.empty(d)
-    for e in range(n_cells):
-        g = gradients[e]
-        _gradient(rest, u_start, dofs, g, e, F)
-        if guess.shape[0]:
-            rotation_near(F, guess[e], R0)
-        else:
-            polar_rotation(F, R0)
-        _corotated(R0, F, M, starts[e])
-        _gradient(rest, u_theta, dofs, g, e, F)
-        R = rotations[e]
-        rotation_near(F, R0, R)
-        strain = strains[e]
-        _corotated(R, F, M, strain)
-        if not end_is_theta:
-            _gradient(rest, u_end, dofs, g, e, F)
-            rotation_near(F, R, end_rotations[e])
-            _corotated(end_rotations[e], F, M, ends[e])
-        for k in range(n_strain):
-            rate[k] = (ends[e, k] - starts[e, k]) / dt
-        strain_trace = rate_trace = 0.0
-        for i in range(d):
-            strain_trace += strain[i]
-            rate_trace += rate[i]
-        lam, mu = spring[e, 0], spring[e, 1]
-        lam_rate, mu_rate = rate_pairs[e, 0], rate_pairs[e, 1]
-        for k in range(n_strain):
-            weight = 2.0 if k < d else 1.0  # I_mu
-            voigt[k] = mode_stress[e, k] + weight * (mu * strain[k] + mu_rate * rate[k])
-            if k < d:
-                voigt[k] += lam * strain_trace + lam_rate * rate_trace
-        _tensor(voigt, d, sigma)
-        V = volumes[e]
-        for a in range(n_corners):  # forces V R (sigma g_a)
-            for i in range(d):
-                total = 0.0
-                for j in range(d):
-                    total += sigma[i, j] * g[a, j]
-                local[i] = total
-            for i in range(d):
-                total = 0.0
-                for k in range(d):
-                    total += R[i, k] * local[k]
-                force[dofs[e, a * d + i]] += V * total
-    return rotations, end_rotations, force, strains, ends, starts
+    return _TURNED_SYSTEM[gradients.shape[2]](
+        rest,
+        dofs,
+        gradients,
+        volumes,
+        u_start,
+        u_theta,
+        u_end,
+        end_is_theta,
+        dt,
+        spring,
+        rate_pairs,
+        mode_stress,
+        guess,
+    )
 
 
 def _turned_product_kernel(d: int):
