@@ -18,7 +18,7 @@ its memory and no dashpot brakes a spinning one.
 How R is found (`Implicit(rotations=...)`, scene key solver.rotations):
 
 * "lagged": at the theta point predicted from the last step's w, then one linear solve of
-  the step with that R (one element pass and its assembly per step).
+  the step with that R (one element pass per step).
 * "settled": sweeps of Newton-like corrections, each solving S dw = G(w) for the residual
   G of the step's equations with R at w's own theta point (S from the first sweep), until a
   sweep changes w by less than SWEEP_RTOL of |w| (or SETTLED_SIZES body sizes over the
@@ -29,8 +29,9 @@ How R is found (`Implicit(rotations=...)`, scene key solver.rotations):
   stiffness included (`softmj.core.integrators.corotational_newton`), to a residual
   tolerance: converges in large bending and for quasi-static bodies, where the sweeps do not.
 
-S changes every step, so it is solved by conjugate gradients preconditioned with a kept
-Cholesky factor of an earlier step's S turned by the body's mean rotation since
+S changes every step, so it is never assembled for the step (`TurnedMatrix`: its products
+element by element, M x + sum_e K_e x_e) and is solved by conjugate gradients preconditioned
+with a kept Cholesky factor of an earlier step's S turned by the body's mean rotation since
 (`TurningSystem`; a carried body keeps one factor): a new factor is made when there is none
 for this dt and constraint set, or when the last solve needed more than REFACTOR_ITERATIONS
 iterations, and each solve stops at a residual below RTOL of its right-hand side or of the
