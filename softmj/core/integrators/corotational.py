@@ -285,7 +285,7 @@ def conjugate_gradients(
     (A SPD, given by its product), and the iterations taken; None if MAX_ITERATIONS did not
     reach it."""
     x = np.array(x, dtype=float)
-    r = b - matvec(x)
+    r = b - matvec(x) if x.any() else b.copy()  # a zero start needs no product
     limit = RTOL * max(float(np.linalg.norm(b)), scale)
     if np.linalg.norm(r) <= limit:
         return x, 0
