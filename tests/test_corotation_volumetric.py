@@ -18,7 +18,7 @@ from softmj.core import meshgen
 from softmj.core.body import Body
 from softmj.core.corotation_volumetric import lambda_matrix_data
 from softmj.core.energy import EnergyAccount, stored_energies
-from softmj.core.integrators.corotational import element_pass
+from softmj.core.integrators.corotational import TurnedMatrix, element_pass
 from softmj.core.integrators.implicit import Implicit
 from softmj.core.mesh import Mesh
 from softmj.core.problem import State
@@ -66,7 +66,7 @@ def spring_force(body: Body, u: np.ndarray) -> np.ndarray:
     """The springs' internal force (n_dofs,) of a corotational body at u (no rate, no memory)."""
     cells = body.mesh.n_cells
     no_pairs, no_stress = np.zeros((cells, 2)), np.zeros((cells, body.n_strain))
-    return element_pass(body, u, u, None, 1.0, no_pairs, no_stress, no_pairs, False)[2]
+    return element_pass(body, u, u, None, 1.0, no_pairs, no_stress)[2]
 
 
 def stored(body: Body, u: np.ndarray) -> float:
@@ -182,14 +182,16 @@ def test_the_step_matrix_at_rest_is_the_linear_averaged_one():
     material = {0: Elastic(E_MODULUS, 0.49), 1: Elastic(3 * E_MODULUS, 0.3)}
     body = averaged(mesh, 0.49, material=material)
     linear = averaged(mesh, 0.49, material=material, kinematics="linear")
-    cells, zero = mesh.n_cells, np.zeros(mesh.n_dofs)
+    cells = mesh.n_cells
     pairs = np.where(mesh.regions[:, None] == 0, [[3.0, 5.0]], [[7.0, 2.0]])
-    data = element_pass(
-        body, zero, zero, None, 1.0, np.zeros((cells, 2)), np.zeros((cells, 6)), pairs, True
-    )[3]
+    rest = np.broadcast_to(np.eye(3), (cells, 3, 3))
+    S = TurnedMatrix(body, rest, pairs, None)
     expected = 3.0 * linear.J_lam[0] + 5.0 * linear.J_mu[0]
     expected = expected + 7.0 * linear.J_lam[1] + 2.0 * linear.J_mu[1]
-    np.testing.assert_allclose(data, expected, atol=1e-13 * np.abs(expected).max())
+    np.testing.assert_allclose(S.tocsr().data, expected, atol=1e-13 * np.abs(expected).max())
+    x = np.random.default_rng(3).standard_normal(mesh.n_dofs)  # its products, element-wise
+    product = linear.matrix(expected) @ x
+    np.testing.assert_allclose(S @ x, product, atol=1e-13 * np.abs(product).max())
 
 
 def test_a_quasi_static_step_from_rest_is_the_linear_averaged_static_solve():
@@ -295,9 +297,10 @@ def test_a_nearly_incompressible_cube_turned_90_degrees_keeps_its_volume():
 
 
 def test_settled_rotations_under_the_trapezoid_keep_angular_momentum():
-    """The settled trapezoid keeps angular momentum to round-off (`test_corotational.py`);
-    with the averaged channel's forces too (they carry no torque: each element's is its
-    co-rotated stress turned back), over 40 steps to 1e-9."""
+    """The settled trapezoid keeps angular momentum to its solves' tolerance
+    (`test_corotational.py`); with the averaged channel's forces too (they carry no torque:
+    each element's is its co-rotated stress turned back): 1e-10 a step over 40 steps (the
+    conjugate gradients stop at 1e-10 of the step's own right-hand side; measured 2.4e-9)."""
     sim = spinning_cube(0.49, "corotational", rotations="settled", theta=0.5)
 
     def momentum() -> np.ndarray:
@@ -307,7 +310,7 @@ def test_settled_rotations_under_the_trapezoid_keep_angular_momentum():
 
     start = momentum()
     sim.run(0.1)
-    assert np.linalg.norm(momentum() - start) <= 1e-9 * np.linalg.norm(start)
+    assert np.linalg.norm(momentum() - start) <= 40 * 1e-10 * np.linalg.norm(start)
     assert sim.account.balance_error() <= 1e-9
 
 

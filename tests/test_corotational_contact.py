@@ -14,11 +14,21 @@ import pytest
 
 from softmj.core import meshgen
 from softmj.core.body import Body
-from softmj.core.integrators import corotational
+from softmj.core.integrators import Implicit, corotational
 from softmj.core.integrators.corotational import TurnedResponses, TurningSystem
 from softmj.core.rheology import Elastic
-from softmj.coupling import ScenarioRunner
-from softmj.demos.grasp_lift_3d import LIFT, SQUEEZE, build, scenario
+from softmj.coupling import CoSimulation, ScenarioRunner, SoftBodySpec
+from softmj.demos.grasp_lift_3d import (
+    DENSITY,
+    LIFT,
+    NU,
+    SQUEEZE,
+    E,
+    build,
+    scenario,
+    soft_mesh,
+)
+from softmj.resources import model_path
 
 
 def rotation_about(axis: tuple[float, float, float], angle: float) -> np.ndarray:
@@ -98,5 +108,37 @@ def test_a_match_on_a_factor_made_again_lands_where_the_kept_one_does(monkeypatc
     # the contact solve's rtol (1e-6 of its velocity scale): the same motion to 1e-5
     kept, kept_factors = squeezed(monkeypatch, corotational.MAX_MATCHES + 1)
     remade, remade_factors = squeezed(monkeypatch, 1)
+    assert remade_factors > kept_factors + 10  # the refactoring path ran
+    assert remade == pytest.approx(kept, rel=0, abs=1e-5 * np.abs(kept).max())
+
+
+def test_newton_steps_make_their_kept_factor_again_of_their_own_tangent(monkeypatch):
+    # Newton iterations make no first-sweep matrix: a step whose contacts are not matched
+    # after REFACTOR_MATCHES solves makes its factor of the symmetric part of its tangent
+    # (it failed with an AttributeError before); the squeeze then lands where the run on the
+    # kept factor does, within the contact solve's rtol (as the lagged test above)
+    def run(refactor_matches: int) -> tuple[np.ndarray, int]:
+        monkeypatch.setattr(corotational, "REFACTOR_MATCHES", refactor_matches)
+        cube = Body(
+            mesh=soft_mesh("cube", 3),
+            material=Elastic(E, NU),
+            density=DENSITY,
+            kinematics="corotational",
+            name="cube",
+        )
+        cosim = CoSimulation(
+            model_path("gripper_wrist.xml"),
+            [SoftBodySpec(name="cube", body=cube)],
+            dt=1e-3,
+            integrator=Implicit(rotations="newton"),
+            contact_options={"rtol": 1e-6},
+            record=False,
+        )
+        ScenarioRunner(cosim, scenario(SQUEEZE, LIFT, 0.05, 0.2)[:3]).run()
+        soft = cosim.soft("cube")
+        return soft.state.u.copy(), soft.sim.integrator.factorizations
+
+    kept, kept_factors = run(corotational.MAX_MATCHES + 1)
+    remade, remade_factors = run(1)
     assert remade_factors > kept_factors + 10  # the refactoring path ran
     assert remade == pytest.approx(kept, rel=0, abs=1e-5 * np.abs(kept).max())

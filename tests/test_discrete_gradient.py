@@ -151,7 +151,7 @@ def test_a_step_that_stays_puts_the_element_force(dim):
     *_, forces = step_forces(body, u0, u0)
     cells, n_strain = body.mesh.n_cells, body.n_strain
     no_pairs, no_stress = np.zeros((cells, 2)), np.zeros((cells, n_strain))
-    expected = element_pass(body, u0, u0, None, 1.0, no_pairs, no_stress, no_pairs, False)[2]
+    expected = element_pass(body, u0, u0, None, 1.0, no_pairs, no_stress)[2]
     scale = np.abs(expected).max()
     assert np.abs(body.corotation.scatter(forces) - expected).max() <= 1e-10 * scale
     Q = rotation(dim, 0.6)

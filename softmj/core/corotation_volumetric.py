@@ -34,8 +34,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from softmj.core import corotation_compiled
-
 if TYPE_CHECKING:
     from softmj.core.body import Body
 
@@ -82,47 +80,35 @@ def lambda_matrix_data(body: Body, R: np.ndarray, lam: np.ndarray) -> np.ndarray
     return pattern.scatter(product, f"body {body.name!r} averaged lambda matrix")
 
 
-def averaged_pass(
+def lambda_force(
     body: Body,
-    u_start: np.ndarray,
-    u_theta: np.ndarray,
-    u_end: np.ndarray | None,
+    R: np.ndarray,
+    strains: tuple[np.ndarray, np.ndarray, np.ndarray],
     h: float,
+    spring: np.ndarray,
     rate_pairs: np.ndarray,
-    mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    assemble: bool,
-    guess: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """`softmj.core.integrators.corotational.element_pass` of an "averaged" body: the compiled
-    pass on the mu channel of the springs, rates and matrices (mode_stress as given, made by
-    `outputs.channel_stress`), plus the averaged lambda channel's forces and matrix on the
-    pass's theta-point rotations. Same arguments and results."""
-    corotation = body.corotation
-    spring = body.element_constants.spring
-    R, R_end, force, data, strain, end, start = corotation_compiled.turned_system(
-        corotation.rest,
-        corotation.dofs,
-        corotation.gradients,
-        body.volumes,
-        u_start,
-        u_theta,
-        u_theta if u_end is None else u_end,
-        u_end is None,
-        h,
-        spring * MU_ONLY,
-        rate_pairs * MU_ONLY,
-        mode_stress,
-        matrix_pairs * MU_ONLY,
-        body.pattern.entry_slot,
-        body.pattern.nnz,
-        assemble,
-        guess,
-    )
+) -> np.ndarray:
+    """The averaged lambda channel's force (n_dofs,) [N] in a corotational step's element pass
+    (`softmj.core.integrators.corotational.element_pass`, which leaves that channel out of
+    its compiled pass): the springs' lam tr(eps~) at the theta point and the dashpots' lam
+    tr of the mean rate over the step (h [s]), from the pass's co-rotated strains at the
+    theta point, the end and the start (n_cells, n_strain) each, on its theta-point
+    rotations R; spring, rate_pairs the Lamé pairs (n_cells, 2)."""
+    theta, end, start = strains
     d = body.dim  # the Voigt strain's first d components are its normal ones
-    scalars = spring[:, 0] * strain[:, :d].sum(axis=1)
+    scalars = spring[:, 0] * theta[:, :d].sum(axis=1)
     scalars += rate_pairs[:, 0] * (end[:, :d] - start[:, :d]).sum(axis=1) / h
-    force = force + lambda_forces(body, R, scalars)
-    if assemble:
-        data = data + lambda_matrix_data(body, R, matrix_pairs[:, 0])
-    return R, R_end, force, data, strain, end, start
+    return lambda_forces(body, R, scalars)
+
+
+class LambdaProduct:
+    """x -> G'^T diag(lam_n / V_n) G' x, the lambda channel's part of a step's matrix applied
+    as two sparse products (no G'^T G' formed), for lam (n_cells,) on rotations R."""
+
+    def __init__(self, body: Body, R: np.ndarray, lam: np.ndarray) -> None:
+        average = body.trace_average
+        self.G = turned_collection(body, R)
+        self.weights = average.nodal(lam) / average.row_volumes
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        return self.G.T @ (self.weights * (self.G @ x))

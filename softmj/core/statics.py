@@ -33,10 +33,9 @@ import numpy as np
 
 from softmj.core.body import Body
 from softmj.core.constraints import ActiveSet
-from softmj.core.corotation_volumetric import MU_ONLY, lambda_matrix_data
 from softmj.core.integrators.corotational import (
     element_forces,
-    element_operator,
+    turned_stiffness_data,
     turned_strain_matrices,
 )
 from softmj.core.linsolve import Factorization
@@ -113,7 +112,7 @@ def _corotational(
     last = np.inf
     for iteration in range(1, MAX_ITERATIONS + 1):
         internal, turned, R = _internal_force(body, u, springs)
-        K = body.matrix(_warped_stiffness(body, turned, R, springs))
+        K = body.matrix(turned_stiffness_data(body, turned, R, springs))
         update = Factorization(K[free][:, free], what).solve((force - internal)[free])
         u[free] += update
         size, scale = np.abs(update).max(initial=0.0), np.abs(u).max(initial=0.0)
@@ -140,14 +139,3 @@ def _internal_force(
     turned = turned_strain_matrices(body, R)
     stress = channel_stress(body, springs, corotated_strain(body, R, u))
     return element_forces(body, turned, stress), turned, R
-
-
-def _warped_stiffness(
-    body: Body, turned: np.ndarray, R: np.ndarray, springs: np.ndarray
-) -> np.ndarray:
-    """K_R's CSR data: the element operators of the springs, an "averaged" body's lambda
-    channel from `softmj.core.corotation_volumetric` instead."""
-    if body.volumetric != "averaged":
-        return body.pattern.assemble(element_operator(body, turned, springs))
-    data = body.pattern.assemble(element_operator(body, turned, springs * MU_ONLY))
-    return data + lambda_matrix_data(body, R, springs[:, 0])

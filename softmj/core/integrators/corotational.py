@@ -18,7 +18,7 @@ its memory and no dashpot brakes a spinning one.
 How R is found (`Implicit(rotations=...)`, scene key solver.rotations):
 
 * "lagged": at the theta point predicted from the last step's w, then one linear solve of
-  the step with that R (one element pass and its assembly per step).
+  the step with that R (one element pass per step).
 * "settled": sweeps of Newton-like corrections, each solving S dw = G(w) for the residual
   G of the step's equations with R at w's own theta point (S from the first sweep), until a
   sweep changes w by less than SWEEP_RTOL of |w| (or SETTLED_SIZES body sizes over the
@@ -32,11 +32,15 @@ How R is found (`Implicit(rotations=...)`, scene key solver.rotations):
   element's force the discrete gradient of its energy in place of the midpoint's
   (`softmj.core.integrators.corotational_conserving`): energy and momenta kept.
 
-S changes every step, so it is solved by conjugate gradients preconditioned with a kept
-Cholesky factor of an earlier step's S turned by the body's mean rotation since
+S changes every step, so it is never assembled for the step (`TurnedMatrix`: its products
+element by element, M x + sum_e K_e x_e) and is solved by conjugate gradients preconditioned
+with a kept Cholesky factor of an earlier step's S turned by the body's mean rotation since
 (`TurningSystem`; a carried body keeps one factor): a new factor is made when there is none
 for this dt and constraint set, or when the last solve needed more than REFACTOR_ITERATIONS
-iterations, and each solve stops at a residual below RTOL of its right-hand side (a step's
+iterations, and each solve stops at a residual below RTOL of its right-hand side or of the
+step's own, M v_n + h theta f (the loads, gravity and contact forces on the free rows), if
+that is larger: a solve of the correction from a good start is held to the accuracy the
+step's equations are solved to, not to a fraction of the start's small residual (a step's
 first starts from the last step's first correction, `TurningSystem.last_correction`). Contact
 forces see the kept factor's responses turned alike (`TurnedResponses`) and are solved again
 with their free velocity shifted until the velocities they predict are the step's own
@@ -56,12 +60,17 @@ from softmj.core import corotation_compiled, outputs
 from softmj.core.body import Body, Term
 from softmj.core.constraints import ActiveSet
 from softmj.core.corotation import polar_rotations
-from softmj.core.corotation_volumetric import averaged_pass
+from softmj.core.corotation_volumetric import (
+    MU_ONLY,
+    LambdaProduct,
+    lambda_force,
+    lambda_matrix_data,
+)
 from softmj.core.energy import StepEnergy, work_terms
 from softmj.core.fem import lame_operators
 from softmj.core.integrators.context import RESPONSE_SERIALS, ContactCallback, StepContext
 from softmj.core.integrators.corotational_conserving import ENERGY_MOMENTUM, DiscreteGradientStep
-from softmj.core.integrators.corotational_newton import newton_settle
+from softmj.core.integrators.corotational_newton import newton_settle, step_tangent, theta_stress
 from softmj.core.integrators.responses import Responses
 from softmj.core.integrators.theta_rule import ModeCoefficients, prescribed_velocities
 from softmj.core.linsolve import Factorization
@@ -71,7 +80,8 @@ from softmj.errors import SolverError
 
 #: How a step takes the rotations (`Implicit(rotations=...)`, module docstring).
 ROTATIONS = ("lagged", "settled", "newton", ENERGY_MOMENTUM)
-#: Relative residual |S w - b| / |b| at which a conjugate-gradient solve stops.
+#: Relative residual |S w - b| / max(|b|, the step's |M v_n + h theta f|) at which a
+#: conjugate-gradient solve stops.
 RTOL = 1e-10
 #: A solve that needs more iterations than this makes a new preconditioning factor.
 REFACTOR_ITERATIONS = 12
@@ -121,6 +131,56 @@ def element_forces(body: Body, turned_B: np.ndarray, stress: np.ndarray) -> np.n
     return body.corotation.scatter(per_element)
 
 
+class TurnedMatrix:
+    """A step's S = M + sum_e K_e (the element matrices of the Lamé pairs `pairs` (n_cells, 2)
+    turned by the rotations R (n_cells, d, d), `element_operator`) applied element by element
+    (`corotation_compiled.turned_product`) rather than assembled: the conjugate gradients
+    need only its products. `tocsr` assembles it (in numpy) for a new kept factor.
+    mass: the mass matrix (None: quasi-static). An "averaged" body's lambda channel is
+    applied from its nodal averages instead (`corotation_volumetric.LambdaProduct`)."""
+
+    def __init__(
+        self, body: Body, R: np.ndarray, pairs: np.ndarray, mass: sp.csr_matrix | None
+    ) -> None:
+        self.body, self.R, self.pairs, self.mass = body, R, pairs, mass
+        self.shape = (body.n_dofs, body.n_dofs)
+        self._turned_gradients = corotation_compiled.turned_gradients(R, body.corotation.gradients)
+        averaged = body.volumetric == "averaged"
+        self._lam_mu = body.volumes[:, None] * (pairs * MU_ONLY if averaged else pairs)
+        self._lambda = LambdaProduct(body, R, pairs[:, 0]) if averaged else None
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        y = corotation_compiled.turned_product(
+            self._turned_gradients, self.body.corotation.dofs, self._lam_mu, x
+        )
+        if self._lambda is not None:
+            y += self._lambda @ x
+        if self.mass is not None:
+            y += self.mass @ x
+        return y
+
+    dot = __matmul__
+
+    def tocsr(self) -> sp.csr_matrix:
+        """S as a CSR matrix on the body's pattern."""
+        body = self.body
+        turned = turned_strain_matrices(body, self.R)
+        data = turned_stiffness_data(body, turned, self.R, self.pairs)
+        return body.matrix(data if self.mass is None else data + body.mass_data)
+
+
+def turned_stiffness_data(
+    body: Body, turned_B: np.ndarray, R: np.ndarray, pairs: np.ndarray
+) -> np.ndarray:
+    """The CSR data (nnz,) of sum_e K_e, the element operators of the Lamé pairs (n_cells, 2)
+    on B' = B R^T (`turned_strain_matrices`); an "averaged" body's lambda channel from its
+    nodal averages (`corotation_volumetric.lambda_matrix_data`) instead."""
+    if body.volumetric != "averaged":
+        return body.pattern.assemble(element_operator(body, turned_B, pairs))
+    data = body.pattern.assemble(element_operator(body, turned_B, pairs * MU_ONLY))
+    return data + lambda_matrix_data(body, R, pairs[:, 0])
+
+
 @dataclass
 class TurningSystem:
     """The free-DOF block of each step's S solved by preconditioned conjugate gradients on a
@@ -155,13 +215,25 @@ class TurningSystem:
     iterations: int = 0
     sweeps: int = 0
 
+    def __post_init__(self) -> None:
+        # the mass matrix's zero entries (the pattern's off-diagonal components of each 3 x 3
+        # block) dropped: a third of the products' work, the same sums
+        self.mass = self.mass.copy()
+        self.mass.eliminate_zeros()
+
     def solve(
-        self, S: sp.csr_matrix, rhs: np.ndarray, guess: np.ndarray, turn: np.ndarray | None
+        self,
+        S: sp.csr_matrix | TurnedMatrix,
+        rhs: np.ndarray,
+        guess: np.ndarray,
+        turn: np.ndarray | None,
+        scale: float = 0.0,
     ) -> np.ndarray:
         """S_ff^{-1} rhs on the free DOFs of S (n_dofs square), from the guess (the last
-        sweep's w on the free DOFs). `turn` is the body's mean rotation now (d, d) when the
-        free DOFs are whole nodes (else None): the kept factor is turned from the mean
-        rotation it was made at to it, so a carried body's factor stays a good one."""
+        sweep's w on the free DOFs), to a residual of RTOL max(|rhs|, scale). `turn` is the
+        body's mean rotation now (d, d) when the free DOFs are whole nodes (else None): the
+        kept factor is turned from the mean rotation it was made at to it, so a carried
+        body's factor stays a good one."""
         free, n = self.free, S.shape[0]
         if free.size == n:
             matvec = S.dot
@@ -174,12 +246,13 @@ class TurningSystem:
 
         if self.factor is None:
             self._refactor(S, turn)
-        solution, iterations = conjugate_gradients(matvec, rhs, guess, self._preconditioner(turn))
+        precondition = self._preconditioner(turn)
+        solution, iterations = conjugate_gradients(matvec, rhs, guess, precondition, scale)
         self.iterations = iterations
         if solution is None:  # the kept factor is too far off: the step's own factor solves it
             self._refactor(S, turn)
             solution, self.iterations = conjugate_gradients(
-                matvec, rhs, guess, self._preconditioner(turn)
+                matvec, rhs, guess, self._preconditioner(turn), scale
             )
             if solution is None:
                 raise SolverError(f"{self.what}: conjugate gradients did not converge")
@@ -209,8 +282,8 @@ class TurningSystem:
         """The response rows of the kept factor (made with it, `_refactor`)."""
         return self._responses
 
-    def _refactor(self, S: sp.csr_matrix, turn: np.ndarray | None) -> None:
-        free = self.free
+    def _refactor(self, S: sp.csr_matrix | TurnedMatrix, turn: np.ndarray | None) -> None:
+        free, S = self.free, S.tocsr()
         S_free = S if free.size == S.shape[0] else S[free][:, free]
         self.factor = Factorization(S_free, self.what)
         self._responses = Responses(self.factor, free, self.n_dofs, self.hth)
@@ -233,12 +306,14 @@ def conjugate_gradients(
     b: np.ndarray,
     x: np.ndarray,
     precondition: Callable[[np.ndarray], np.ndarray],
+    scale: float = 0.0,
 ) -> tuple[np.ndarray | None, int]:
-    """x with |A x - b| <= RTOL |b| by preconditioned conjugate gradients from x (A SPD, given
-    by its product), and the iterations taken; None if MAX_ITERATIONS did not reach it."""
+    """x with |A x - b| <= RTOL max(|b|, scale) by preconditioned conjugate gradients from x
+    (A SPD, given by its product), and the iterations taken; None if MAX_ITERATIONS did not
+    reach it."""
     x = np.array(x, dtype=float)
-    r = b - matvec(x)
-    limit = RTOL * np.linalg.norm(b)
+    r = b - matvec(x) if x.any() else b.copy()  # a zero start needs no product
+    limit = RTOL * max(float(np.linalg.norm(b)), scale)
     if np.linalg.norm(r) <= limit:
         return x, 0
     z = precondition(r)
@@ -265,28 +340,25 @@ def element_pass(
     h: float,
     rate_pairs: np.ndarray,
     mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    assemble: bool,
     guess: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """One sweep's work on the elements (`softmj.core.corotation_compiled.turned_system`):
     the rotations at u_theta; the forces sum_e V B'^T sigma of the stress there: springs on
     the co-rotated strain, the Lamé pairs rate_pairs (n_cells, 2) on its mean rate over the
     step (the strains at u_end, None for u_theta, less those at u_start, over h [s], each in
-    its own frame: rigid spin is no rate), plus mode_stress (n_cells, n_strain); if
-    `assemble`, the element matrices of the pairs matrix_pairs (n_cells, 2) summed into CSR
-    data. `guess` (n_cells, d, d), rotations near those at u_start (the last pass's end
-    rotations), lets each be found in a few cheap steps (None: from scratch); the results
-    are the same to round-off (an "averaged" body: `corotation_volumetric.averaged_pass`).
-    Returns the rotations at the theta point and the end, the forces, the data and the
+    its own frame: rigid spin is no rate), plus mode_stress (n_cells, n_strain). `guess`
+    (n_cells, d, d), rotations near those at u_start (the last pass's end rotations), lets
+    each be found in a few cheap steps (None: from scratch); the results are the same to
+    round-off. An "averaged" body's lambda channel is left out of the compiled pass and
+    added from its nodal averages (`corotation_volumetric.lambda_force`). Returns the
+    rotations at the theta point and the end, the forces and the
     co-rotated strains at the theta point, the end and the start (n_cells, n_strain)."""
     corotation = body.corotation
     if guess is None:
         guess = np.empty((0, body.dim, body.dim))
-    if body.volumetric == "averaged":  # its lambda channel from nodally averaged traces
-        args = (u_start, u_theta, u_end, h, rate_pairs, mode_stress, matrix_pairs, assemble)
-        return averaged_pass(body, *args, guess)
-    return corotation_compiled.turned_system(
+    spring = body.element_constants.spring
+    averaged = body.volumetric == "averaged"  # its lambda channel from nodally averaged traces
+    R, R_end, force, strain, end, start = corotation_compiled.turned_system(
         corotation.rest,
         corotation.dofs,
         corotation.gradients,
@@ -296,15 +368,14 @@ def element_pass(
         u_theta if u_end is None else u_end,
         u_end is None,
         h,
-        body.element_constants.spring,
-        rate_pairs,
+        spring * MU_ONLY if averaged else spring,
+        rate_pairs * MU_ONLY if averaged else rate_pairs,
         mode_stress,
-        matrix_pairs,
-        body.pattern.entry_slot,
-        body.pattern.nnz,
-        assemble,
         guess,
     )
+    if averaged:
+        force = force + lambda_force(body, R, (strain, end, start), h, spring, rate_pairs)
+    return R, R_end, force, strain, end, start
 
 
 def element_pass_numpy(
@@ -315,11 +386,10 @@ def element_pass_numpy(
     h: float,
     rate_pairs: np.ndarray,
     mode_stress: np.ndarray,
-    matrix_pairs: np.ndarray,
-    assemble: bool,
 ) -> tuple[np.ndarray, ...]:
     """`element_pass` in numpy (its twin; the rotations from the SVD, no guess), for a
-    "standard" body (an "averaged" one's is `corotation_volumetric.averaged_pass`)."""
+    "standard" body (an "averaged" one adds `corotation_volumetric.lambda_force` to the
+    compiled pass's mu channel)."""
     R, _ = body.corotation.rotations(u_theta)
     R_end = R if u_end is None else body.corotation.rotations(u_end)[0]
     turned_B = turned_strain_matrices(body, R)
@@ -329,17 +399,19 @@ def element_pass_numpy(
     stress = lame_products(body.element_constants.spring, strain, body.dim)
     stress += lame_products(rate_pairs, (end - start) / h, body.dim) + mode_stress
     force = element_forces(body, turned_B, stress)
-    data = (
-        body.pattern.assemble(element_operator(body, turned_B, matrix_pairs))
-        if assemble
-        else np.zeros(0)
-    )
-    return R, R_end, force, data, strain, end, start
+    return R, R_end, force, strain, end, start
 
 
 def corotated_rate(body: Body, R: np.ndarray, w: np.ndarray) -> np.ndarray:
     """B' w = B R^T w of each element (n_cells, n_strain): the strain rate of w in frames
-    turned by R, held fixed (the Jacobian's; it includes rigid spin)."""
+    turned by R, held fixed (the Jacobian's; it includes rigid spin). Compiled
+    (`corotation_compiled.corotated_rates`; numpy twin `corotated_rate_numpy`)."""
+    corotation = body.corotation
+    return corotation_compiled.corotated_rates(R, corotation.gradients, corotation.dofs, w)
+
+
+def corotated_rate_numpy(body: Body, R: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """`corotated_rate` in numpy."""
     turned = body.corotation.to_frames(R, body.corotation.gather(w))
     return np.matmul(body.B, turned[:, :, None])[:, :, 0]
 
@@ -389,22 +461,22 @@ class _Sweeps:
         self.whole_nodes = free.size % dim == 0 and bool(
             np.all(free.reshape(-1, dim) % dim == np.arange(dim))
         )
-        self.S: sp.csr_matrix | None = None
+        self.S: TurnedMatrix | None = None
         self.turn: np.ndarray | None = None
         extent = float(np.ptp(body.mesh.points, axis=0).max())
         self.velocity_floor = SETTLED_SIZES * extent / dt  # [m/s], module constants
 
     def evaluate(
-        self, w: np.ndarray, contact_force: np.ndarray | None, assemble: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One element pass at w (`element_pass`): the rotations at its theta point, the
-        residual G(w) = rhs - M w - h theta (f(w) - f_contact) of every row [N s] and, if
-        `assemble`, the element matrices' CSR data. Keeps the pass's strains (`strains`)
-        and, on the step's first pass, the body's mean rotation (`turn`)."""
+        self, w: np.ndarray, contact_force: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One element pass at w (`element_pass`): the rotations at its theta point and the
+        residual G(w) = rhs - M w - h theta (f(w) - f_contact) of every row [N s]. Keeps the
+        pass's strains (`strains`) and, on the step's first pass, the body's mean rotation
+        (`turn`)."""
         body, hth = self.body, self.hth
         u_theta = self.state.u + hth * w
         u_end = None if self.theta == 1.0 else self.state.u + self.dt * w
-        R, self.R_end, force, data, self.strain, self.strain_end, self.strain_start = element_pass(
+        R, self.R_end, force, self.strain, self.strain_end, self.strain_start = element_pass(
             body,
             self.state.u,
             u_theta,
@@ -412,8 +484,6 @@ class _Sweeps:
             self.dt,
             self.rate_pairs,
             self.mode_stress,
-            self.matrix_pairs,
-            assemble,
             self.system.rotations,
         )
         self.system.rotations = self.R_end
@@ -425,7 +495,7 @@ class _Sweeps:
             residual -= self.M @ w
         if self.turn is None and self.whole_nodes:
             self.turn = mean_rotation(body, u_theta)
-        return R, residual, data
+        return R, residual
 
     def settle(
         self, w: np.ndarray, contact_force: np.ndarray | None
@@ -437,23 +507,25 @@ class _Sweeps:
         if self.newton:
             return newton_settle(self, w, contact_force, self.gradient)
         body, system, hth, free = self.body, self.system, self.hth, self.system.free
+        loads = self.rhs if contact_force is None else self.rhs + hth * contact_force
+        scale = float(np.linalg.norm(loads[free]))  # the step's right-hand side, for RTOL
         if self.lagged and self.S is not None:  # the step is linear in w: no element pass
             residual = self.start_residual - self.S @ (w - self.start)
             if contact_force is not None:
                 residual += hth * contact_force
-            correction = system.solve(self.S, residual[free], np.zeros(free.size), self.turn)
+            correction = system.solve(self.S, residual[free], np.zeros(free.size), self.turn, scale)
             w[free] += correction
             return self.R, residual - self.S @ _on(free, correction, body.n_dofs)
         for sweep in range(1, MAX_SWEEPS + 1):  # noqa: B007 (kept as the step's count)
-            R, residual, data = self.evaluate(w, contact_force, self.S is None)
+            R, residual = self.evaluate(w, contact_force)
             if self.S is None:  # the first sweep's matrix serves all the step's sweeps
-                self.S = body.matrix(data + body.mass_data if self.M is not None else data)
+                self.S = TurnedMatrix(body, R, self.matrix_pairs, self.M)
                 self.R, self.start, self.start_residual = R, w.copy(), residual.copy()
                 if contact_force is not None:
                     self.start_residual -= hth * contact_force
             first = sweep == 1 and system.last_correction is not None
             guess = system.last_correction if first else np.zeros(free.size)
-            correction = system.solve(self.S, residual[free], guess, self.turn)
+            correction = system.solve(self.S, residual[free], guess, self.turn, scale)
             if sweep == 1:
                 system.last_correction = correction
             w[free] += correction
@@ -467,6 +539,18 @@ class _Sweeps:
             f"{system.what}: the step to t = {self.t1:g} s did not settle in {MAX_SWEEPS} "
             f"sweeps (last change of w {change:.3g} m/s)"
         )
+
+    def factor_matrix(self, w: np.ndarray, R: np.ndarray) -> sp.csr_matrix | TurnedMatrix:
+        """The step's own matrix at w (the last pass's, rotations R) for a new kept factor:
+        the first sweep's S, or, for Newton iterations (which make no S), the symmetric part
+        of their tangent there."""
+        if self.S is not None:
+            return self.S
+        if self.gradient is not None:
+            T = self.gradient.tangent(self, w)
+        else:
+            T = step_tangent(self, w, R, theta_stress(self))
+        return (0.5 * (T + T.T)).tocsr()
 
     def held_start(self) -> float:
         """Kinetic + stored energy [J] at t0: the springs' on the start's co-rotated strains
@@ -581,7 +665,7 @@ def _match_contacts(
             return force, R, residual
         shift += mismatch
         if solves == REFACTOR_MATCHES:  # the kept responses are too far off: the step's own
-            system._refactor(sweeps.S, sweeps.turn)  # this module's own class
+            system._refactor(sweeps.factor_matrix(w, R), sweeps.turn)  # this module's class
             responses = TurnedResponses(system.responses(), system.turn_since(sweeps.turn), d)
             serial = next(RESPONSE_SERIALS)
             shift[:] = 0.0

@@ -163,7 +163,7 @@ def newton_settle(
     floor = roundoff_size(sweeps, w)  # its change over the iterations is of no account
     rtol = NEWTON_RTOL if gradient is None else gradient.rtol
     for iteration in range(1, MAX_ITERATIONS + 1):
-        R, residual, _ = sweeps.evaluate(w, contact_force, False)
+        R, residual = sweeps.evaluate(w, contact_force)
         if gradient is not None:
             residual = gradient.residual(sweeps, w, contact_force)
         stress = theta_stress(sweeps)
