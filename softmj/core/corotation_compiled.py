@@ -247,6 +247,18 @@ def _gradient(
 
 
 @numba.njit(cache=True, inline="always")
+def product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """A B into out, all (d, d) (the size from out's shape)."""
+    d = out.shape[0]
+    for i in range(d):
+        for j in range(d):
+            total = 0.0
+            for k in range(d):
+                total += A[i, k] * B[k, j]
+            out[i, j] = total
+
+
+@numba.njit(cache=True, inline="always")
 def _corotated(R: np.ndarray, F: np.ndarray, M: np.ndarray, out: np.ndarray) -> None:
     """The Voigt strain of R^T F - I into out (M: scratch)."""
     d = F.shape[0]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from softmj.core.corotation_compiled import sym_voigt
+from softmj.core.corotation_compiled import product, sym_voigt
 from softmj.core.corotation_tangent import DENOMINATOR_FLOOR
 
 
@@ -231,12 +231,7 @@ def step_tangent_data(
             change[:] = 0.0  # the stress change of the column's motion (w units)
             _lame(hth * spring[e, 0], hth * spring[e, 1], strain, d, change)
             _lame(rate_pairs[e, 0], rate_pairs[e, 1], strain_end, d, change)
-            for i in range(d):  # P = R Omega
-                for m in range(d):
-                    total = 0.0
-                    for k in range(d):
-                        total += R[i, k] * Omega[k, m]
-                    P[i, m] = total
+            product(R, Omega, P)  # P = R Omega
             for a in range(n_corners):
                 for i in range(d):
                     geometric = 0.0  # (R Omega sigma g_a)_i

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from softmj.core.corotation_compiled import product
 from softmj.core.discrete_gradient import GAP_ULPS, TANGENT_GAP_FLOOR
 
 EPS = np.finfo(np.float64).eps
@@ -166,12 +167,7 @@ def step_system(
             for j in range(d):
                 S[i, j] = 2.0 * half_S[i, j] + factor * dC[i, j]
         V = volumes[e]
-        for i in range(d):  # T = F_m S
-            for j in range(d):
-                total = 0.0
-                for k in range(d):
-                    total += F_mid[i, k] * S[k, j]
-                T[i, j] = total
+        product(F_mid, S, T)  # T = F_m S
         for a in range(n_corners):
             for i in range(d):
                 total = 0.0
@@ -229,12 +225,7 @@ def step_system(
                 for i in range(d):
                     for m in range(d):
                         dS[i, m] += d_factor * dC[i, m] + factor * X[i, m]
-            for i in range(d):  # T = F_m dS
-                for m in range(d):
-                    total = 0.0
-                    for k in range(d):
-                        total += F_mid[i, k] * dS[k, m]
-                    T[i, m] = total
+            product(F_mid, dS, T)  # T = F_m dS
             for a in range(n_corners):
                 coupling = 0.0  # g_a . S g_b
                 for k in range(d):
