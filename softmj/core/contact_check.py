@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from softmj.core.contact import ContactSet
+from softmj.core.delassus import gap_rate
 from softmj.errors import ContactError
 
 
@@ -90,7 +91,7 @@ def violations(
     nodes, gap = contacts.nodes[checked], contacts.gap[checked]
     mu = contacts.friction[checked]
     cap = math.inf if max_push_out_speed is None else max_push_out_speed
-    rate = np.maximum(gap / dt, -cap)
+    rate = gap_rate(gap, dt, cap)  # the contact law's own
     obstacle_velocity = contacts.obstacle_velocity[checked]
     r = w.reshape(-1, dim)[nodes] - obstacle_velocity
     r_free = w_free.reshape(-1, dim)[nodes] - obstacle_velocity

@@ -387,6 +387,12 @@ class SolverState:
     statuses: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
+def gap_rate(gap: np.ndarray, dt: float, max_push_out: float) -> np.ndarray:
+    """The rate [m/s] each contact's normal velocity must reach to close its gap [m] over the
+    step dt [s]; a penetration (gap < 0) is removed at most max_push_out [m/s] fast."""
+    return np.maximum(gap / dt, -max_push_out)
+
+
 def solve_step(
     step: ContactStep, options: SolveOptions, state: SolverState
 ) -> tuple[np.ndarray, np.ndarray, int, int, float]:
@@ -402,7 +408,7 @@ def solve_step(
     c, d = step.normal.shape
     statuses = state.statuses
     relative = step.w_free[step.dofs].reshape(c, d) - step.obstacle_velocity
-    rate = np.maximum(step.gap / step.dt, -options.max_push_out)
+    rate = gap_rate(step.gap, step.dt, options.max_push_out)
     frames, Wl = _local_operator(step.W, step.normal, step.block_kept, state.local)
     y0 = np.matmul(frames, relative[:, :, None]).reshape(c, d)
     live = _live(Wl, d)
